@@ -1,0 +1,1 @@
+"""musclenet's processes (limb, posture, recorder, launcher) and the pure reflex core."""

@@ -1,0 +1,47 @@
+"""The `musclenet` console command: one entry point, one module per subcommand.
+
+Subcommand modules are imported only when their command runs, so ``musclenet --help`` stays
+fast and a broken optional module cannot stop the others. Each module listed in
+``SUBCOMMANDS`` provides ``add_arguments(parser)`` and ``run(args) -> int``.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from importlib.metadata import version
+
+# name -> (module, one-line help). Order is the order shown by --help.
+SUBCOMMANDS: dict[str, tuple[str, str]] = {}
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    lines = "\n".join(f"  {name:<12} {help_}" for name, (_, help_) in SUBCOMMANDS.items())
+    parser = argparse.ArgumentParser(
+        prog="musclenet",
+        description="Stretch-reflex network for tendon-driven humanoid arms on Zenoh.",
+        epilog=f"commands:\n{lines}\n\nRun 'musclenet COMMAND --help' for a command's options.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"musclenet {version('musclenet')}")
+    parser.add_argument("command", nargs="?", choices=list(SUBCOMMANDS), metavar="COMMAND")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    top = _top_parser()
+    if not argv or argv[0] not in SUBCOMMANDS:
+        args = top.parse_args(argv[:1])  # handles --help / --version / unknown command
+        top.print_help()
+        return 0 if args.command is None and not argv else 2
+    name, rest = argv[0], argv[1:]
+    module_name, help_ = SUBCOMMANDS[name]
+    module = importlib.import_module(module_name)
+    parser = argparse.ArgumentParser(prog=f"musclenet {name}", description=help_)
+    module.add_arguments(parser)
+    return int(module.run(parser.parse_args(rest)) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

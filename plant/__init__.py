@@ -1,0 +1,1 @@
+"""The robot side: driver interface, MuJoCo and mock drivers, and the plant process."""

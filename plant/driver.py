@@ -1,0 +1,140 @@
+"""The driver boundary: what the plant process needs from any robot, simulated or real.
+
+Shaped after ros2_control's ``SystemInterface`` and lerobot's ``Robot``: an explicit
+lifecycle, ``read(t, dt)`` / ``write(t, dt, commands)`` with time injected by the caller, and
+a static description. Drivers know nothing of Zenoh; the plant process does all messaging,
+pacing, safety and the watchdog around them.
+
+Time: the plant calls ``write`` then ``read`` once per control tick. ``read(t, dt)`` returns
+the robot's state at time ``t``; a simulated driver integrates its physics over the ``dt``
+seconds since the previous read with the references last written, a real driver just samples
+its sensors. All quantities are SI: m, N, rad, s.
+"""
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class DriverError(RuntimeError):
+    """A driver could not do what was asked (bad lifecycle order, hardware fault...)."""
+
+
+class DisturbanceNotSupported(DriverError):
+    """The driver cannot apply this kind of disturbance (e.g. a real robot and a 'drop')."""
+
+
+@dataclass(frozen=True)
+class LimbDescription:
+    """One independently reflexing limb: its muscles, joints and their limits.
+
+    Muscle arrays everywhere in the system are ordered as ``muscle_names``; joint arrays as
+    ``joint_names``. ``inhibition`` lists, per muscle index, the indices of the muscles "around"
+    it that are inhibited while it reflexes (data from the muscle table, not code).
+    """
+
+    name: str
+    muscle_names: tuple[str, ...]
+    muscle_numbers: tuple[int, ...]
+    joint_names: tuple[str, ...]
+    joint_lower: tuple[float, ...]  # rad
+    joint_upper: tuple[float, ...]  # rad
+    length_min: tuple[float, ...]  # m, smallest reference length the motor can wind to
+    length_max: tuple[float, ...]  # m, largest reference length (wire fully paid out)
+    max_length_rate: float  # m/s, fastest the motor can change a reference length
+    max_tension: float  # N, the motor's / load cell's physical maximum
+    inhibition: tuple[tuple[int, ...], ...] = ()
+    antagonists: tuple[tuple[int, ...], ...] = ()
+
+    @property
+    def n_muscles(self) -> int:
+        return len(self.muscle_names)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+
+@dataclass(frozen=True)
+class RobotDescription:
+    """What a driver drives: its limbs and the rates it was built for."""
+
+    robot: str
+    limbs: tuple[LimbDescription, ...]
+    control_hz: float  # rate of read/write ticks
+    physics_hz: float  # simulation step rate (equal to control_hz for hardware)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def limb(self, name: str) -> LimbDescription:
+        for limb in self.limbs:
+            if limb.name == name:
+                return limb
+        raise KeyError(f"no limb {name!r}; this robot has {[lb.name for lb in self.limbs]}")
+
+
+@dataclass(frozen=True)
+class LimbState:
+    """One limb's sensor readings at one instant (what the plant turns into a sensor frame).
+
+    ``joint_angle`` is for evaluation only (potentiometers on Musashi); reflex arcs must not
+    use it.
+    """
+
+    tension: FloatArray  # N, per muscle (load cell)
+    length: FloatArray  # m, per muscle (motor encoder)
+    joint_angle: FloatArray  # rad, per joint (potentiometer, noisy)
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """A request to disturb the robot; ``kind`` picks the meaning of ``params`` (SI units).
+
+    Kinds the MuJoCo driver knows (see plant/README.md): ``impact``, ``drop``, ``dumbbell``,
+    ``fix_upper_arm``, ``release``.
+    """
+
+    kind: str
+    limb: str = ""
+    params: dict[str, float] = field(default_factory=dict)
+
+
+class Driver(abc.ABC):
+    """A robot the plant process can run: lifecycle, read, write, description."""
+
+    @abc.abstractmethod
+    def describe(self) -> RobotDescription:
+        """The static description; valid before ``configure``."""
+
+    def configure(self) -> None:
+        """Allocate resources / open hardware. Called once, before ``activate``."""
+
+    def activate(self) -> None:
+        """Start accepting ``write`` and producing ``read``."""
+
+    def deactivate(self) -> None:
+        """Stop motion safely (hold the last references); may be re-activated."""
+
+    def close(self) -> None:
+        """Release everything; the driver is unusable afterwards."""
+
+    @abc.abstractmethod
+    def read(self, t: float, dt: float) -> dict[str, LimbState]:
+        """The state of every limb at time ``t`` (``dt`` seconds after the previous read)."""
+
+    @abc.abstractmethod
+    def write(self, t: float, dt: float, commands: dict[str, FloatArray]) -> dict[str, FloatArray]:
+        """Apply reference muscle lengths (m) per limb; return what was actually applied.
+
+        Limbs missing from ``commands`` keep their previous reference. The returned arrays
+        are the references after the driver's own validation and clamping.
+        """
+
+    def disturb(self, request: Disturbance) -> None:
+        """Apply a disturbance at the current time; default: not supported."""
+        raise DisturbanceNotSupported(f"{type(self).__name__} cannot apply {request.kind!r}")

@@ -1,0 +1,1 @@
+"""The wire contract between musclenet processes (and real drivers): keys, messages, codec."""
