@@ -1,0 +1,87 @@
+"""Joining the Zenoh network: the options every musclenet node takes, and opening a session.
+
+Every node accepts the same flags (``add_network_arguments``) so a launch file can treat
+them alike. Defaults are safe for one machine: peer mode, multicast scouting off, and no
+endpoints (the caller or the launch file names loopback ones).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+from musclenet.protocol.keys import DEFAULT_ROBOT, DEFAULT_ROOT, validate_name
+
+MODES = ("peer", "client", "router")
+
+
+@dataclass(frozen=True)
+class NetworkOptions:
+    """Where a node joins the network and under which names its keys live."""
+
+    mode: str = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    config_file: Path | None = None
+    root: str = DEFAULT_ROOT
+    robot: str = DEFAULT_ROBOT
+    lease_ms: int | None = None
+    extra_json5: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, not {self.mode!r}")
+        validate_name(self.root, "root")
+        validate_name(self.robot, "robot")
+
+
+def add_network_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the network flags shared by every node."""
+    g = parser.add_argument_group("network (shared by every musclenet node)")
+    g.add_argument("--mode", choices=MODES, default="peer",
+                   help="Zenoh mode (default: peer; 'client' needs a router)")
+    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    g.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE",
+                   help="Zenoh JSON5 config file; the flags above override its values")
+    g.add_argument("--root", default=DEFAULT_ROOT,
+                   help=f"first key segment (default: {DEFAULT_ROOT})")
+    g.add_argument("--robot", default=DEFAULT_ROBOT,
+                   help=f"robot name, second key segment (default: {DEFAULT_ROBOT})")
+
+
+def network_options(args: argparse.Namespace) -> NetworkOptions:
+    """Build ``NetworkOptions`` from parsed ``add_network_arguments`` flags."""
+    return NetworkOptions(mode=args.mode, listen=tuple(args.listen), connect=tuple(args.connect),
+                          config_file=args.zenoh_config, root=args.root, robot=args.robot)
+
+
+def make_config(opts: NetworkOptions) -> zenoh.Config:
+    """A Zenoh config: the file if given, then mode/endpoints, multicast scouting off."""
+    if opts.config_file is not None:
+        if not opts.config_file.is_file():
+            raise FileNotFoundError(f"Zenoh config file not found: {opts.config_file}")
+        config = zenoh.Config.from_file(str(opts.config_file))
+    else:
+        config = zenoh.Config()
+        config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("mode", json.dumps(opts.mode))
+    if opts.listen:
+        config.insert_json5("listen/endpoints", json.dumps(list(opts.listen)))
+    if opts.connect:
+        config.insert_json5("connect/endpoints", json.dumps(list(opts.connect)))
+    if opts.lease_ms is not None:
+        config.insert_json5("transport/link/tx/lease", str(int(opts.lease_ms)))
+    for key, value in opts.extra_json5.items():
+        config.insert_json5(key, value)
+    return config
+
+
+def open_session(opts: NetworkOptions) -> zenoh.Session:
+    """Open a session; callers must close it (``with`` or ``try/finally``), or exit hangs."""
+    zenoh.init_log_from_env_or("error")
+    return zenoh.open(make_config(opts))
