@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from musclenet.protocol.messages import LimbInfo
+
 FloatArray = npt.NDArray[np.float64]
 
 
@@ -30,35 +32,9 @@ class DisturbanceNotSupported(DriverError):
     """The driver cannot apply this kind of disturbance (e.g. a real robot and a 'drop')."""
 
 
-@dataclass(frozen=True)
-class LimbDescription:
-    """One independently reflexing limb: its muscles, joints and their limits.
-
-    Muscle arrays everywhere in the system are ordered as ``muscle_names``; joint arrays as
-    ``joint_names``. ``inhibition`` lists, per muscle index, the indices of the muscles "around"
-    it that are inhibited while it reflexes (data from the muscle table, not code).
-    """
-
-    name: str
-    muscle_names: tuple[str, ...]
-    muscle_numbers: tuple[int, ...]
-    joint_names: tuple[str, ...]
-    joint_lower: tuple[float, ...]  # rad
-    joint_upper: tuple[float, ...]  # rad
-    length_min: tuple[float, ...]  # m, smallest reference length the motor can wind to
-    length_max: tuple[float, ...]  # m, largest reference length (wire fully paid out)
-    max_length_rate: float  # m/s, fastest the motor can change a reference length
-    max_tension: float  # N, the motor's / load cell's physical maximum
-    inhibition: tuple[tuple[int, ...], ...] = ()
-    antagonists: tuple[tuple[int, ...], ...] = ()
-
-    @property
-    def n_muscles(self) -> int:
-        return len(self.muscle_names)
-
-    @property
-    def n_joints(self) -> int:
-        return len(self.joint_names)
+#: One independently reflexing limb: muscles, joints, limits, inhibition map. It is the
+#: protocol's ``LimbInfo`` itself, so a driver's description goes on the wire unchanged.
+LimbDescription = LimbInfo
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import zenoh
+
 from musclenet.protocol.keys import DEFAULT_ROBOT, DEFAULT_ROOT, validate_name
 
 MODES = ("peer", "client", "router")

@@ -1,0 +1,186 @@
+"""msgpack encoding of musclenet messages.
+
+A message is a msgpack map with string keys: ``"type"`` (the class's TYPE), ``"v"`` (the
+schema version ``[major, minor]``) and one entry per field. Float arrays (``f8[]``) are
+msgpack ``bin`` holding little-endian IEEE-754 float64 values back to back (8 bytes per
+element, no header), so 10 tensions cost 82 bytes. Everything else is plain msgpack.
+
+``decode`` accepts any bytes: whatever is wrong, it raises a ``ProtocolError`` subclass that
+says what, and nothing else.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import MISSING, fields
+from typing import Any, TypeVar
+
+import msgpack
+import numpy as np
+
+from musclenet.protocol.errors import (
+    ArrayLengthError,
+    NonFiniteError,
+    ProtocolError,
+    SchemaError,
+    TruncatedError,
+    UnknownTypeError,
+    VersionError,
+)
+from musclenet.protocol.messages import MESSAGE_TYPES, SCHEMA_VERSION, LimbInfo, Message
+
+M = TypeVar("M", bound=Message)
+
+#: Largest payload any node accepts; bigger ones are refused before unpacking.
+MAX_MESSAGE_BYTES = 1 << 20
+_F8 = np.dtype("<f8")
+_MAX_ARRAY = 4096
+
+
+def _encode_value(kind: str, value: Any) -> Any:
+    if kind == "f8[]":
+        return np.ascontiguousarray(value, dtype=_F8).tobytes()
+    if kind == "LimbInfo[]":
+        return [_fields_map(limb) for limb in value]
+    if kind in ("int[]", "str[]", "float[]"):
+        return list(value)
+    if kind == "int[][]":
+        return [list(row) for row in value]
+    if kind == "float":
+        return float(value)
+    if kind == "int":
+        return int(value)
+    if kind == "bool":
+        return bool(value)
+    return value
+
+
+def _fields_map(msg: Message) -> dict[str, Any]:
+    return {f.name: _encode_value(f.metadata["wire"], getattr(msg, f.name)) for f in fields(msg)}  # type: ignore[arg-type]
+
+
+def encode(msg: Message) -> bytes:
+    """The wire bytes of ``msg``."""
+    body = {"type": msg.TYPE, "v": list(SCHEMA_VERSION)}
+    body.update(_fields_map(msg))
+    return msgpack.packb(body, use_bin_type=True)
+
+
+def _bad(name: str, kind: str, value: Any) -> SchemaError:
+    return SchemaError(f"field {name!r} must be {kind}, got {type(value).__name__}")
+
+
+def _decode_value(name: str, kind: str, value: Any) -> Any:  # noqa: C901 - one branch per kind
+    if kind == "f8[]":
+        if not isinstance(value, bytes):
+            raise _bad(name, "bin (little-endian float64 array)", value)
+        if len(value) % 8:
+            raise ArrayLengthError(f"field {name!r}: {len(value)} bytes is not a whole number of float64")
+        arr = np.frombuffer(value, dtype=_F8)
+        if len(arr) > _MAX_ARRAY:
+            raise ArrayLengthError(f"field {name!r}: {len(arr)} elements, more than {_MAX_ARRAY}")
+        if not np.isfinite(arr).all():
+            raise NonFiniteError(f"field {name!r} has non-finite values")
+        return arr.astype(np.float64)  # native byte order, owned copy
+    if kind == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise _bad(name, "a number", value)
+        if not math.isfinite(value):
+            raise NonFiniteError(f"field {name!r} is not finite: {value!r}")
+        return float(value)
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise _bad(name, "an integer", value)
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise _bad(name, "a boolean", value)
+        return value
+    if kind in ("str", "name"):
+        if not isinstance(value, str):
+            raise _bad(name, "a string", value)
+        return value
+    if kind in ("int[]", "str[]", "float[]"):
+        item = {"int[]": "int", "str[]": "str", "float[]": "float"}[kind]
+        if not isinstance(value, list) or len(value) > _MAX_ARRAY:
+            raise _bad(name, f"an array of {item}", value)
+        return tuple(_decode_value(f"{name}[]", item, v) for v in value)
+    if kind == "int[][]":
+        if not isinstance(value, list) or len(value) > _MAX_ARRAY:
+            raise _bad(name, "an array of integer arrays", value)
+        return tuple(_decode_value(f"{name}[]", "int[]", row) for row in value)
+    if kind in ("dict[str,float]", "dict[str,str]"):
+        item = "float" if kind.endswith("float]") else "str"
+        if not isinstance(value, dict):
+            raise _bad(name, "a map", value)
+        return {_decode_value(f"{name} key", "str", k): _decode_value(f"{name}[{k!r}]", item, v)
+                for k, v in value.items()}
+    if kind == "LimbInfo[]":
+        if not isinstance(value, list) or len(value) > 64:
+            raise _bad(name, "an array of LimbInfo maps", value)
+        return tuple(_build(LimbInfo, v) for v in value)
+    raise SchemaError(f"field {name!r} has unknown wire kind {kind!r}")  # pragma: no cover
+
+
+def _build(cls: type[M], body: Any) -> M:
+    if not isinstance(body, dict):
+        raise SchemaError(f"{cls.TYPE} must be a map, got {type(body).__name__}")
+    kwargs: dict[str, Any] = {}
+    for f in fields(cls):  # type: ignore[arg-type]
+        if f.name in body:
+            kwargs[f.name] = _decode_value(f.name, f.metadata["wire"], body[f.name])
+        elif f.default is MISSING:
+            raise SchemaError(f"{cls.TYPE}: required field {f.name!r} is missing")
+    try:
+        return cls(**kwargs)
+    except ProtocolError:
+        raise
+    except (TypeError, ValueError, KeyError, OverflowError) as exc:  # constructor's own checks
+        raise SchemaError(f"{cls.TYPE}: {exc}") from None
+
+
+def unpack(data: bytes | bytearray | memoryview) -> dict[str, Any]:
+    """Unpack the envelope and check type and version; return the raw map."""
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise SchemaError(f"message of {len(data)} bytes exceeds the {MAX_MESSAGE_BYTES}-byte limit")
+    try:
+        body = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, use_list=True)
+    except msgpack.ExtraData:
+        raise TruncatedError("trailing bytes after the message") from None
+    except (ValueError, TypeError, msgpack.UnpackException, RecursionError) as exc:
+        raise TruncatedError(f"not a complete msgpack message: {type(exc).__name__}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - the contract: only ProtocolError escapes
+        raise TruncatedError(f"undecodable bytes: {type(exc).__name__}") from None
+    if not isinstance(body, dict):
+        raise SchemaError(f"a message must be a msgpack map, got {type(body).__name__}")
+    type_name = body.get("type")
+    if not isinstance(type_name, str):
+        raise SchemaError("message has no string 'type' field")
+    if type_name not in MESSAGE_TYPES:
+        raise UnknownTypeError(f"unknown message type {type_name!r}")
+    version = body.get("v")
+    if (not isinstance(version, list) or len(version) != 2
+            or not all(isinstance(x, int) and not isinstance(x, bool) for x in version)):
+        raise VersionError(f"{type_name}: 'v' must be [major, minor], got {version!r}")
+    if version[0] != SCHEMA_VERSION[0]:
+        raise VersionError(f"{type_name}: schema major version {version[0]} is not supported "
+                           f"(this side speaks {SCHEMA_VERSION[0]}.x)")
+    return body
+
+
+def decode(data: bytes | bytearray | memoryview, expect: type[M] | None = None) -> Message:
+    """Decode wire bytes into a message (of type ``expect`` if given)."""
+    try:
+        body = unpack(data)
+        cls = MESSAGE_TYPES[body["type"]]
+        if expect is not None and cls is not expect:
+            raise UnknownTypeError(f"expected {expect.TYPE}, got {cls.TYPE}")
+        return _build(cls, body)
+    except ProtocolError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - the contract: only ProtocolError escapes
+        raise SchemaError(f"undecodable message: {type(exc).__name__}: {exc}") from None
+
+
+def decode_as(data: bytes | bytearray | memoryview, expect: type[M]) -> M:
+    """``decode`` narrowed to one message type (typed for callers)."""
+    return decode(data, expect)  # type: ignore[return-value]

@@ -1,0 +1,436 @@
+"""The messages exchanged between musclenet processes, as frozen dataclasses.
+
+One message per limb per tick, with arrays for all muscles. Every field carries its wire
+kind in ``metadata["wire"]`` (see ``codec.py`` and ``docs/protocol.md``); construction
+validates ranges and array shapes, so a message that exists is a valid message.
+
+Units are SI: tension N, length m, angle rad, time s; ``stamp_ns`` is the sender's wall
+clock (``time.time_ns()``), used only to measure latency.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar
+
+import numpy as np
+import numpy.typing as npt
+
+from musclenet.protocol.errors import ArrayLengthError, NonFiniteError, SchemaError
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Schema version spoken by this code: (major, minor). A different major is refused; a
+#: newer minor is accepted and its unknown fields are ignored.
+SCHEMA_VERSION: tuple[int, int] = (1, 0)
+
+REFLEX_KINDS = ("stretch", "golgi", "reciprocal")
+TRIGGERS = ("tension", "velocity")
+LEVELS = ("debug", "info", "warn", "error")
+
+
+_REQUIRED = object()
+
+
+def wire(kind: str, default: Any = _REQUIRED) -> Any:
+    """A dataclass field annotated with its wire kind (see ``codec.py``)."""
+    if default is _REQUIRED:
+        return field(metadata={"wire": kind})
+    return field(default=default, metadata={"wire": kind})
+
+
+def as_array(value: Any, name: str) -> FloatArray:
+    """``value`` as a 1-D float64 array, refusing non-finite elements."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim != 1:
+        raise ArrayLengthError(f"{name} must be 1-D, got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise NonFiniteError(f"{name} has non-finite values at {np.flatnonzero(~np.isfinite(arr)).tolist()}")
+    return arr
+
+
+def _finite(value: float, name: str) -> None:
+    if not math.isfinite(value):
+        raise NonFiniteError(f"{name} is not finite: {value!r}")
+
+
+class Message:
+    """Mixin: shape checks shared by every message."""
+
+    TYPE: ClassVar[str]
+
+    def __eq__(self, other: object) -> bool:
+        """Field-wise equality; arrays compare element-wise (exactly)."""
+        if type(other) is not type(self):
+            return NotImplemented
+        for f in fields(self):  # type: ignore[arg-type]
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if isinstance(a, np.ndarray):
+                if not np.array_equal(a, b):
+                    return False
+            elif a != b:
+                return False
+        return True
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def _arrays(self, *names: str) -> None:
+        for name in names:
+            object.__setattr__(self, name, as_array(getattr(self, name), name))
+
+    def _same_length(self, *names: str) -> int:
+        lengths = {name: len(getattr(self, name)) for name in names}
+        if len(set(lengths.values())) > 1:
+            raise ArrayLengthError(f"{self.TYPE}: arrays differ in length: {lengths}")
+        return next(iter(lengths.values()))
+
+    def _nonneg(self, *names: str) -> None:
+        for name in names:
+            if getattr(self, name) < 0:
+                raise SchemaError(f"{self.TYPE}.{name} must be >= 0, got {getattr(self, name)}")
+
+    def expect_shape(self, n_muscles: int, n_joints: int | None = None) -> None:
+        """Raise ``ArrayLengthError`` unless the arrays fit a limb with these counts."""
+        for f in fields(self):  # type: ignore[arg-type]
+            if f.metadata.get("wire") != "f8[]":
+                continue
+            n = n_joints if f.metadata.get("per") == "joint" or f.name == "joint_angle" else n_muscles
+            if n is not None and len(getattr(self, f.name)) != n:
+                raise ArrayLengthError(
+                    f"{self.TYPE}.{f.name} has {len(getattr(self, f.name))} elements, expected {n}"
+                )
+
+
+@dataclass(frozen=True, eq=False)
+class SensorFrame(Message):
+    """Plant -> limb, once per control tick: one limb's sensors at sim time ``t``.
+
+    ``seq`` is the control tick index k (t = k / control_hz). ``base_seq`` is, in lockstep
+    mode, the newest BaseReference seq the plant has received for this limb before
+    publishing this frame (-1: none); a limb must not answer before it holds that base.
+    ``joint_angle`` is for evaluation only (the reflex must not use it).
+    """
+
+    TYPE: ClassVar[str] = "SensorFrame"
+    limb: str = wire("name")
+    seq: int = wire("int")
+    t: float = wire("float")
+    stamp_ns: int = wire("int")
+    tension: FloatArray = wire("f8[]")  # N, per muscle
+    length: FloatArray = wire("f8[]")  # m, per muscle
+    joint_angle: FloatArray = wire("f8[]")  # rad, per joint
+    base_seq: int = wire("int", -1)
+
+    def __post_init__(self) -> None:
+        self._arrays("tension", "length", "joint_angle")
+        self._same_length("tension", "length")
+        self._nonneg("seq")
+        _finite(self.t, "t")
+
+
+@dataclass(frozen=True, eq=False)
+class MuscleCommand(Message):
+    """Limb -> plant, one per sensor frame: the reference muscle lengths to apply (m).
+
+    ``seq`` and ``frame_stamp_ns`` echo the sensor frame answered (tick k); ``ref_length`` is
+    base reference + reflex offsets; ``n_active`` counts muscles in reflex this tick.
+    """
+
+    TYPE: ClassVar[str] = "MuscleCommand"
+    limb: str = wire("name")
+    seq: int = wire("int")
+    t: float = wire("float")
+    stamp_ns: int = wire("int")
+    ref_length: FloatArray = wire("f8[]")  # m, per muscle
+    frame_stamp_ns: int = wire("int", 0)
+    base_seq: int = wire("int", -1)
+    n_active: int = wire("int", 0)
+
+    def __post_init__(self) -> None:
+        self._arrays("ref_length")
+        self._nonneg("seq", "n_active")
+        _finite(self.t, "t")
+
+
+@dataclass(frozen=True, eq=False)
+class BaseReference(Message):
+    """Posture/motion -> limb: the base reference muscle lengths (m) before reflexes.
+
+    ``seq`` is the tick whose sensor frame it was computed from (applies from seq + 1).
+    ``next_seq`` is the tick at which the sender will publish its next base (-1: only on
+    change); in lockstep mode the plant waits for it.
+    """
+
+    TYPE: ClassVar[str] = "BaseReference"
+    limb: str = wire("name")
+    seq: int = wire("int")
+    t: float = wire("float")
+    stamp_ns: int = wire("int")
+    ref_length: FloatArray = wire("f8[]")
+    next_seq: int = wire("int", -1)
+
+    def __post_init__(self) -> None:
+        self._arrays("ref_length")
+        _finite(self.t, "t")
+
+
+@dataclass(frozen=True, eq=False)
+class ReflexEvent(Message):
+    """Limb -> anyone: one muscle started a reflex at tick ``seq`` (sim time ``t``).
+
+    ``contraction`` is the reference change applied at once (m, positive = shortened);
+    ``delta_f`` is the tension jump that triggered it (N; for a velocity trigger, the
+    stretch rate in m per sample); ``inhibited`` are muscle numbers inhibited from now on.
+    """
+
+    TYPE: ClassVar[str] = "ReflexEvent"
+    limb: str = wire("name")
+    seq: int = wire("int")
+    t: float = wire("float")
+    stamp_ns: int = wire("int")
+    muscle_index: int = wire("int")
+    muscle_number: int = wire("int")
+    delta_f: float = wire("float")
+    contraction: float = wire("float")
+    kind: str = wire("name", "stretch")
+    inhibited: tuple[int, ...] = wire("int[]", ())
+
+    def __post_init__(self) -> None:
+        self._nonneg("seq", "muscle_index")
+        for name in ("t", "delta_f", "contraction"):
+            _finite(getattr(self, name), name)
+        if self.kind not in REFLEX_KINDS:
+            raise SchemaError(f"ReflexEvent.kind must be one of {REFLEX_KINDS}, not {self.kind!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class DisturbanceRequest(Message):
+    """Anyone -> plant: disturb the robot at sim time ``t_apply`` (<= now: next tick).
+
+    ``params`` are SI floats whose meaning depends on ``kind`` (plant/README.md).
+    """
+
+    TYPE: ClassVar[str] = "DisturbanceRequest"
+    kind: str = wire("name")
+    limb: str = wire("str", "")
+    t_apply: float = wire("float", 0.0)
+    params: dict[str, float] = wire("dict[str,float]", None)
+    id: str = wire("str", "")
+    stamp_ns: int = wire("int", 0)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "params", dict(self.params or {}))
+        for k, v in self.params.items():
+            _finite(float(v), f"params[{k!r}]")
+        _finite(self.t_apply, "t_apply")
+
+
+@dataclass(frozen=True, eq=False)
+class ReflexParams(Message):
+    """The stretch-reflex parameters of one limb (SI units).
+
+    ``c_prime``: tension-jump threshold C' (N per sample). ``dl_stretch``: contraction (m).
+    ``dt_loose``: loosening time (s). ``retrigger``: a muscle already in reflex may trigger
+    again (restarting its contraction). ``trigger``: "tension" (Δf > C') or "velocity"
+    (Δl > c_velocity, m per sample). ``inhibition``: per muscle index, the indices inhibited
+    while it reflexes; empty = use the limb's default map. ``apply_seq``: the tick from which
+    a ``params_set`` takes effect (-1: the next frame the limb receives).
+    """
+
+    TYPE: ClassVar[str] = "ReflexParams"
+    limb: str = wire("name")
+    c_prime: float = wire("float", 15.0)
+    dl_stretch: float = wire("float", 0.010)
+    dt_loose: float = wire("float", 0.5)
+    enabled: bool = wire("bool", True)
+    retrigger: bool = wire("bool", False)
+    trigger: str = wire("name", "tension")
+    c_velocity: float = wire("float", 0.002)
+    inhibition: tuple[tuple[int, ...], ...] = wire("int[][]", ())
+    apply_seq: int = wire("int", -1)
+
+    def __post_init__(self) -> None:
+        for name in ("c_prime", "dl_stretch", "dt_loose", "c_velocity"):
+            _finite(getattr(self, name), name)
+        if self.c_prime <= 0:
+            raise SchemaError(f"c_prime must be > 0 N, got {self.c_prime}")
+        if self.dl_stretch < 0:
+            raise SchemaError(f"dl_stretch must be >= 0 m, got {self.dl_stretch}")
+        if self.dl_stretch > 0.1:
+            raise SchemaError(f"dl_stretch must be <= 0.1 m (is it in mm?), got {self.dl_stretch}")
+        if self.dt_loose <= 0:
+            raise SchemaError(f"dt_loose must be > 0 s, got {self.dt_loose}")
+        if self.c_velocity <= 0:
+            raise SchemaError(f"c_velocity must be > 0 m, got {self.c_velocity}")
+        if self.trigger not in TRIGGERS:
+            raise SchemaError(f"trigger must be one of {TRIGGERS}, not {self.trigger!r}")
+        object.__setattr__(self, "inhibition", tuple(tuple(int(i) for i in row) for row in self.inhibition))
+        n = len(self.inhibition)
+        for row in self.inhibition:
+            if any(i < 0 or i >= n for i in row):
+                raise SchemaError(f"inhibition indices must be in 0..{n - 1}, got {row}")
+
+
+@dataclass(frozen=True, eq=False)
+class PostureTarget(Message):
+    """Scenario -> posture: move a limb's reference posture to ``joint_angle`` (rad).
+
+    The move starts at sim time ``t_start`` and is linear over ``duration`` s (0: a step).
+    ``feedback``: 1 on, 0 off, -1 unchanged (joint-angle feedback θv ← θv + α(θref − θ)).
+    """
+
+    TYPE: ClassVar[str] = "PostureTarget"
+    limb: str = wire("name")
+    joint_angle: FloatArray = wire("f8[]")
+    t_start: float = wire("float", 0.0)
+    duration: float = wire("float", 0.0)
+    feedback: int = wire("int", -1)
+    tension: float = wire("float", -1.0)  # N, pretension to hold with (-1: unchanged)
+    stamp_ns: int = wire("int", 0)
+
+    def __post_init__(self) -> None:
+        self._arrays("joint_angle")
+        _finite(self.t_start, "t_start")
+        _finite(self.duration, "duration")
+        _finite(self.tension, "tension")
+        self._nonneg("duration")
+        if self.feedback not in (-1, 0, 1):
+            raise SchemaError(f"feedback must be -1, 0 or 1, got {self.feedback}")
+
+
+@dataclass(frozen=True, eq=False)
+class LimbInfo(Message):
+    """One independently reflexing limb: its muscles, joints and their limits.
+
+    Muscle arrays everywhere are ordered as ``muscle_names``; joint arrays as
+    ``joint_names``. ``inhibition``/``antagonists``: per muscle index, muscle indices.
+    """
+
+    TYPE: ClassVar[str] = "LimbInfo"
+    name: str = wire("name")
+    muscle_names: tuple[str, ...] = wire("str[]")
+    muscle_numbers: tuple[int, ...] = wire("int[]")
+    joint_names: tuple[str, ...] = wire("str[]")
+    joint_lower: tuple[float, ...] = wire("float[]")  # rad
+    joint_upper: tuple[float, ...] = wire("float[]")  # rad
+    length_min: tuple[float, ...] = wire("float[]")  # m
+    length_max: tuple[float, ...] = wire("float[]")  # m
+    max_length_rate: float = wire("float")  # m/s
+    max_tension: float = wire("float")  # N
+    inhibition: tuple[tuple[int, ...], ...] = wire("int[][]", ())
+    antagonists: tuple[tuple[int, ...], ...] = wire("int[][]", ())
+
+    def __post_init__(self) -> None:
+        n, m = len(self.muscle_names), len(self.joint_names)
+        for name, expected in (("muscle_numbers", n), ("length_min", n), ("length_max", n),
+                               ("joint_lower", m), ("joint_upper", m)):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+            if len(getattr(self, name)) != expected:
+                raise ArrayLengthError(
+                    f"LimbInfo.{name} has {len(getattr(self, name))} entries, expected {expected}")
+        for name in ("inhibition", "antagonists"):
+            rows = tuple(tuple(int(i) for i in row) for row in getattr(self, name))
+            object.__setattr__(self, name, rows)
+            if rows and len(rows) != n:
+                raise ArrayLengthError(f"LimbInfo.{name} has {len(rows)} rows, expected {n}")
+            if any(i < 0 or i >= n for row in rows for i in row):
+                raise SchemaError(f"LimbInfo.{name} has an index outside 0..{n - 1}")
+
+    @property
+    def n_muscles(self) -> int:
+        return len(self.muscle_names)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+
+@dataclass(frozen=True, eq=False)
+class PlantInfo(Message):
+    """Answer of the plant's ``info`` queryable: the robot, its rates, and the clock mode."""
+
+    TYPE: ClassVar[str] = "PlantInfo"
+    robot: str = wire("name")
+    limbs: tuple[LimbInfo, ...] = wire("LimbInfo[]")
+    control_hz: float = wire("float")
+    physics_hz: float = wire("float")
+    clock: str = wire("name", "realtime")
+    driver: str = wire("str", "")
+    units: dict[str, str] = wire("dict[str,str]", None)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "limbs", tuple(self.limbs))
+        object.__setattr__(self, "units", dict(self.units or {"tension": "N", "length": "m",
+                                                               "angle": "rad", "time": "s"}))
+        if self.control_hz <= 0 or self.physics_hz <= 0:
+            raise SchemaError("rates must be > 0 Hz")
+
+    def limb(self, name: str) -> LimbInfo:
+        for limb in self.limbs:
+            if limb.name == name:
+                return limb
+        raise KeyError(f"no limb {name!r}; this robot has {[lb.name for lb in self.limbs]}")
+
+
+@dataclass(frozen=True, eq=False)
+class NodeInfo(Message):
+    """Answer of a node's ``info`` queryable; how lockstep controllers register.
+
+    ``answers``: the streams this node publishes once per answered tick, as
+    "stream:limb" strings (e.g. "command:left_arm", "base:right_arm"); ``period_ticks``:
+    it answers ticks k with k % period_ticks == 0 (1 = every tick, 0 = none).
+    """
+
+    TYPE: ClassVar[str] = "NodeInfo"
+    kind: str = wire("name")
+    name: str = wire("name")
+    answers: tuple[str, ...] = wire("str[]", ())
+    period_ticks: int = wire("int", 0)
+    version: str = wire("str", "")
+    pid: int = wire("int", 0)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "answers", tuple(self.answers))
+        self._nonneg("period_ticks")
+
+
+@dataclass(frozen=True, eq=False)
+class NodeEvent(Message):
+    """Node -> anyone: something happened (watchdog hold, params applied, bad input, up/down)."""
+
+    TYPE: ClassVar[str] = "NodeEvent"
+    node: str = wire("str")
+    kind: str = wire("name")
+    text: str = wire("str")
+    level: str = wire("name", "info")
+    seq: int = wire("int", -1)
+    t: float = wire("float", 0.0)
+    stamp_ns: int = wire("int", 0)
+    limb: str = wire("str", "")
+    data: dict[str, float] = wire("dict[str,float]", None)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "data", dict(self.data or {}))
+        if self.level not in LEVELS:
+            raise SchemaError(f"NodeEvent.level must be one of {LEVELS}, not {self.level!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class NodeStatus(Message):
+    """Node -> anyone, about once a second: counters (received, published, dropped...)."""
+
+    TYPE: ClassVar[str] = "NodeStatus"
+    node: str = wire("str")
+    stamp_ns: int = wire("int")
+    t: float = wire("float", 0.0)
+    counters: dict[str, float] = wire("dict[str,float]", None)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "counters", dict(self.counters or {}))
+
+
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    cls.TYPE: cls
+    for cls in (SensorFrame, MuscleCommand, BaseReference, ReflexEvent, DisturbanceRequest,
+                ReflexParams, PostureTarget, LimbInfo, PlantInfo, NodeInfo, NodeEvent, NodeStatus)
+}
