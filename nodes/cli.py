@@ -12,7 +12,10 @@ import sys
 from importlib.metadata import version
 
 # name -> (module, one-line help). Order is the order shown by --help.
-SUBCOMMANDS: dict[str, tuple[str, str]] = {}
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "launch": ("musclenet.nodes.launch", "run the processes of a TOML launch file"),
+    "router": ("musclenet.nodes.router", "a Zenoh router (no zenohd needed) until Ctrl-C"),
+}
 
 
 def _top_parser() -> argparse.ArgumentParser:

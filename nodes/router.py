@@ -1,0 +1,64 @@
+"""`musclenet router`: a Zenoh router in a Python session (no zenohd is installable here).
+
+It listens on the given endpoints (default tcp/127.0.0.1:7447) with multicast scouting off,
+optionally connects to other routers, and runs until SIGINT or SIGTERM, then closes the
+session and exits 0. A ``--zenoh-config`` file (TLS, ACL, auth) is applied first; the flags
+override it.
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from types import FrameType
+
+import zenoh
+
+from musclenet.protocol.session import add_network_arguments, network_options, open_session
+
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The shared network flags, with mode fixed to router (the launcher passes --mode)."""
+    add_network_arguments(parser)
+    parser.set_defaults(mode="router")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Route until SIGINT/SIGTERM; exit 0 after closing the session, 1 if it cannot open."""
+    if args.mode != "router":
+        print(f"musclenet router: error: --mode must be router, not {args.mode!r}",
+              file=sys.stderr)
+        return 2
+    if not args.listen:
+        args.listen = [DEFAULT_LISTEN]
+    stop = threading.Event()
+    received: list[str] = []
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        received.append(signal.Signals(signum).name)
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        try:
+            session = open_session(network_options(args))
+        except (zenoh.ZError, FileNotFoundError, ValueError) as e:
+            print(f"musclenet router: error: cannot open a router on "
+                  f"{', '.join(args.listen)}: {e}", file=sys.stderr)
+            return 1
+        try:
+            connect = f", connecting to {', '.join(args.connect)}" if args.connect else ""
+            print(f"router listening on {', '.join(args.listen)}{connect} "
+                  f"(zid {session.zid()})", flush=True)
+            while not stop.wait(0.5):
+                pass
+        finally:
+            session.close()
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+    print(f"router stopped ({received[0] if received else 'done'})", flush=True)
+    return 0
