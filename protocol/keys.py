@@ -37,9 +37,14 @@ ALIVE = "alive"
 RESERVED_SEGMENTS = frozenset({PLANT, ALIVE, "posture", "recorder", "scenario", "launcher"})
 
 
+def is_name(value: object) -> bool:
+    """True if ``value`` is a valid key segment (what the wire kind ``name`` requires)."""
+    return isinstance(value, str) and _NAME.fullmatch(value) is not None
+
+
 def validate_name(name: str, what: str = "name") -> str:
     """Return ``name`` if it is a valid key segment (lowercase, digits, '_' or '-')."""
-    if not isinstance(name, str) or not _NAME.match(name):
+    if not is_name(name):
         raise KeyExprError(
             f"invalid {what} {name!r}: use 1-63 lowercase letters, digits, '_' or '-', "
             "starting with a letter or digit (no '/', '*', '$' or spaces)"
@@ -91,6 +96,8 @@ def parse_liveliness_key(expr: str) -> tuple[str, str]:
     parts = str(expr).split("/")
     if len(parts) != 5 or parts[2] != ALIVE:
         raise KeyExprError(f"{expr!r} is not a liveliness key root/robot/alive/kind/name")
+    for value, what in zip(parts, ("root", "robot", "alive", "kind", "name"), strict=True):
+        validate_name(value, what)
     return parts[3], parts[4]
 
 
