@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shlex
 import signal
 import socket
 import subprocess
@@ -31,6 +32,7 @@ from musclenet.nodes.launch_config import (
 
 _TICK = 0.01  # seconds between polls of the children
 _MAX_BACKOFF = 5.0
+_SIGNAL_DEBOUNCE = 1.0  # seconds; a repeated signal within this is the same Ctrl-C
 _COLORS = ("36", "33", "32", "35", "34", "91", "92", "93", "94", "95", "96")
 
 
@@ -232,7 +234,8 @@ class Supervisor:
         self.children = [self._make_child(p) for p in config.processes]
         self._wake = threading.Event()
         self._stop_request: str | None = None
-        self._signals = 0
+        self._first_signal: float | None = None
+        self._forced = False
         self._stopping: str | None = None
         self._kill_at = 0.0
         self._failure: str | None = None
@@ -384,6 +387,7 @@ class Supervisor:
             child.final, child.done, child.stopped = rc, True, True
             if child.killed:
                 self._failure = self._failure or (
+                    f"process {proc.name!r} was killed on a second signal" if self._forced else
                     f"process {proc.name!r} did not stop within the {self.grace:g} s grace "
                     "period and was killed")
             elif not _clean_stop(rc):
@@ -444,7 +448,8 @@ class Supervisor:
         for child in self.children:
             if child.running and not child.killed:
                 child.killed = True
-                self.out.say(f"{child.proc.name} still running after {self.grace:g} s: SIGKILL")
+                why = "second signal" if self._forced else f"still running after {self.grace:g} s"
+                self.out.say(f"{child.proc.name} {why}: SIGKILL")
                 child.signal_group(signal.SIGKILL)
 
     def _kill_everything(self) -> None:
@@ -468,9 +473,14 @@ class Supervisor:
         previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
 
         def handler(signum: int, frame: FrameType | None) -> None:
-            self._signals += 1
-            if self._signals > 1 and self._stopping is not None:
-                self._kill_at = 0.0  # a second Ctrl-C: do not wait for the grace period
+            now = time.monotonic()
+            # A terminal's Ctrl-C reaches both `uv run` and us, and uv forwards it again: only
+            # a signal well after the first one means "kill now, do not wait for the grace".
+            if self._first_signal is None:
+                self._first_signal = now
+            elif now - self._first_signal > _SIGNAL_DEBOUNCE and self._stopping is not None:
+                self._forced = True
+                self._kill_at = 0.0
             self.stop(f"received {signal.Signals(signum).name}")
 
         for s in previous:
@@ -492,7 +502,7 @@ class Supervisor:
 
 
 def _short(argv: list[str]) -> str:
-    text = " ".join(argv)
+    text = shlex.join(argv).replace("\n", "\\n")
     return text if len(text) <= 160 else text[:157] + "..."
 
 

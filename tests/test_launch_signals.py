@@ -91,7 +91,7 @@ def test_sigint_ignorer_is_killed_after_grace(tmp_path: Path) -> None:
         kill_all(pids)
 
 
-def test_second_sigint_kills_at_once(tmp_path: Path) -> None:
+def test_second_sigint_kills_at_once_but_a_duplicate_does_not(tmp_path: Path) -> None:
     text = "[launch]\ngrace_period = 30\n" + process_block("stubborn", STUBBORN)
     launcher = start_launcher(write_launch(tmp_path, text))
     pids: list[int] = []
@@ -99,10 +99,14 @@ def test_second_sigint_kills_at_once(tmp_path: Path) -> None:
         pids = read_pids(launcher, 1)
         t0 = time.monotonic()
         launcher.send_signal(signal.SIGINT)
-        time.sleep(0.2)
+        time.sleep(0.1)
+        launcher.send_signal(signal.SIGINT)  # a duplicate (uv run forwards Ctrl-C): not forced
+        time.sleep(1.2)
+        assert launcher.poll() is None
         launcher.send_signal(signal.SIGINT)
-        launcher.communicate(timeout=10)
-        assert time.monotonic() - t0 < 2.0
+        out, _ = launcher.communicate(timeout=10)
+        assert time.monotonic() - t0 < 3.0  # not the 30 s grace
+        assert "stubborn second signal: SIGKILL" in out
         assert wait_gone(pids, 1.0) == []
     finally:
         launcher.kill()
