@@ -17,6 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from musclenet.protocol.errors import ArrayLengthError, NonFiniteError, SchemaError
+from musclenet.protocol.keys import is_name
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -27,6 +28,7 @@ SCHEMA_VERSION: tuple[int, int] = (1, 0)
 REFLEX_KINDS = ("stretch", "golgi", "reciprocal")
 TRIGGERS = ("tension", "velocity")
 LEVELS = ("debug", "info", "warn", "error")
+CLOCKS = ("realtime", "lockstep")
 
 
 _REQUIRED = object()
@@ -89,6 +91,12 @@ class Message:
             if getattr(self, name) < 0:
                 raise SchemaError(f"{self.TYPE}.{name} must be >= 0, got {getattr(self, name)}")
 
+    def _seq_or_none(self, *names: str) -> None:
+        """Tick numbers where -1 means "none": anything below -1 is invalid."""
+        for name in names:
+            if getattr(self, name) < -1:
+                raise SchemaError(f"{self.TYPE}.{name} must be >= -1 (-1: none), got {getattr(self, name)}")
+
     def expect_shape(self, n_muscles: int, n_joints: int | None = None) -> None:
         """Raise ``ArrayLengthError`` unless the arrays fit a limb with these counts."""
         for f in fields(self):  # type: ignore[arg-type]
@@ -108,6 +116,8 @@ class SensorFrame(Message):
     ``seq`` is the control tick index k (t = k / control_hz). ``base_seq`` is, in lockstep
     mode, the newest BaseReference seq the plant has received for this limb before
     publishing this frame (-1: none); a limb must not answer before it holds that base.
+    ``ref_length`` is the reference the plant applied over the tick that ended at ``t``
+    (after its safety gate); a limb without any base latches the first one as its base.
     ``joint_angle`` is for evaluation only (the reflex must not use it).
     """
 
@@ -119,12 +129,14 @@ class SensorFrame(Message):
     tension: FloatArray = wire("f8[]")  # N, per muscle
     length: FloatArray = wire("f8[]")  # m, per muscle
     joint_angle: FloatArray = wire("f8[]")  # rad, per joint
+    ref_length: FloatArray = wire("f8[]")  # m, per muscle: reference applied by the plant
     base_seq: int = wire("int", -1)
 
     def __post_init__(self) -> None:
-        self._arrays("tension", "length", "joint_angle")
-        self._same_length("tension", "length")
+        self._arrays("tension", "length", "joint_angle", "ref_length")
+        self._same_length("tension", "length", "ref_length")
         self._nonneg("seq")
+        self._seq_or_none("base_seq")
         _finite(self.t, "t")
 
 
@@ -149,6 +161,7 @@ class MuscleCommand(Message):
     def __post_init__(self) -> None:
         self._arrays("ref_length")
         self._nonneg("seq", "n_active")
+        self._seq_or_none("base_seq")
         _finite(self.t, "t")
 
 
@@ -171,6 +184,8 @@ class BaseReference(Message):
 
     def __post_init__(self) -> None:
         self._arrays("ref_length")
+        self._nonneg("seq")
+        self._seq_or_none("next_seq")
         _finite(self.t, "t")
 
 
@@ -264,6 +279,7 @@ class ReflexParams(Message):
             raise SchemaError(f"c_velocity must be > 0 m, got {self.c_velocity}")
         if self.trigger not in TRIGGERS:
             raise SchemaError(f"trigger must be one of {TRIGGERS}, not {self.trigger!r}")
+        self._seq_or_none("apply_seq")
         object.__setattr__(self, "inhibition", tuple(tuple(int(i) for i in row) for row in self.inhibition))
         n = len(self.inhibition)
         for row in self.inhibition:
@@ -319,6 +335,8 @@ class LimbInfo(Message):
     max_tension: float = wire("float")  # N
     inhibition: tuple[tuple[int, ...], ...] = wire("int[][]", ())
     antagonists: tuple[tuple[int, ...], ...] = wire("int[][]", ())
+    spring_k: float = wire("float", 0.0)  # 1/m, elastic element f = f0 (e^{k Δn} - 1); 0: unknown
+    spring_f0: float = wire("float", 0.0)  # N, same law
 
     def __post_init__(self) -> None:
         n, m = len(self.muscle_names), len(self.joint_names)
@@ -364,6 +382,8 @@ class PlantInfo(Message):
                                                                "angle": "rad", "time": "s"}))
         if self.control_hz <= 0 or self.physics_hz <= 0:
             raise SchemaError("rates must be > 0 Hz")
+        if self.clock not in CLOCKS:
+            raise SchemaError(f"PlantInfo.clock must be one of {CLOCKS}, not {self.clock!r}")
 
     def limb(self, name: str) -> LimbInfo:
         for limb in self.limbs:
@@ -392,6 +412,10 @@ class NodeInfo(Message):
     def __post_init__(self) -> None:
         object.__setattr__(self, "answers", tuple(self.answers))
         self._nonneg("period_ticks")
+        for entry in self.answers:
+            stream, _, limb = str(entry).partition(":")
+            if not (is_name(stream) and is_name(limb)):
+                raise SchemaError(f"NodeInfo.answers entries must be 'stream:limb', got {entry!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -411,6 +435,7 @@ class NodeEvent(Message):
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "data", dict(self.data or {}))
+        self._seq_or_none("seq")
         if self.level not in LEVELS:
             raise SchemaError(f"NodeEvent.level must be one of {LEVELS}, not {self.level!r}")
 
