@@ -26,6 +26,7 @@ from musclenet.protocol.errors import (
     UnknownTypeError,
     VersionError,
 )
+from musclenet.protocol.keys import is_name
 from musclenet.protocol.messages import MESSAGE_TYPES, SCHEMA_VERSION, LimbInfo, Message
 
 M = TypeVar("M", bound=Message)
@@ -34,6 +35,7 @@ M = TypeVar("M", bound=Message)
 MAX_MESSAGE_BYTES = 1 << 20
 _F8 = np.dtype("<f8")
 _MAX_ARRAY = 4096
+_INT64_MIN, _INT64_MAX = -(1 << 63), (1 << 63) - 1
 
 
 def _encode_value(kind: str, value: Any) -> Any:
@@ -55,7 +57,13 @@ def _encode_value(kind: str, value: Any) -> Any:
 
 
 def _fields_map(msg: Message) -> dict[str, Any]:
-    return {f.name: _encode_value(f.metadata["wire"], getattr(msg, f.name)) for f in fields(msg)}  # type: ignore[arg-type]
+    out = {}
+    for f in fields(msg):  # type: ignore[arg-type]
+        value = getattr(msg, f.name)
+        if f.metadata["wire"] == "name" and not is_name(value):
+            raise SchemaError(f"{msg.TYPE}.{f.name} must be a name (1-63 of a-z 0-9 _ -), got {value!r}")
+        out[f.name] = _encode_value(f.metadata["wire"], value)
+    return out
 
 
 def encode(msg: Message) -> bytes:
@@ -90,6 +98,8 @@ def _decode_value(name: str, kind: str, value: Any) -> Any:  # noqa: C901 - one 
     if kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise _bad(name, "an integer", value)
+        if not _INT64_MIN <= value <= _INT64_MAX:
+            raise SchemaError(f"field {name!r}: {value} does not fit in a signed 64-bit integer")
         return value
     if kind == "bool":
         if not isinstance(value, bool):
@@ -98,6 +108,9 @@ def _decode_value(name: str, kind: str, value: Any) -> Any:  # noqa: C901 - one 
     if kind in ("str", "name"):
         if not isinstance(value, str):
             raise _bad(name, "a string", value)
+        if kind == "name" and not is_name(value):
+            raise SchemaError(f"field {name!r} must be a name (1-63 of a-z 0-9 _ -, not starting "
+                              f"with _ or -), got {value!r}")
         return value
     if kind in ("int[]", "str[]", "float[]"):
         item = {"int[]": "int", "str[]": "str", "float[]": "float"}[kind]

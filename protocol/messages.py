@@ -353,6 +353,17 @@ class LimbInfo(Message):
                 raise ArrayLengthError(f"LimbInfo.{name} has {len(rows)} rows, expected {n}")
             if any(i < 0 or i >= n for row in rows for i in row):
                 raise SchemaError(f"LimbInfo.{name} has an index outside 0..{n - 1}")
+        for name in ("max_length_rate", "max_tension", "spring_k", "spring_f0"):
+            _finite(getattr(self, name), name)
+        if self.max_length_rate <= 0 or self.max_tension <= 0:
+            raise SchemaError("LimbInfo.max_length_rate and max_tension must be > 0")
+        self._nonneg("spring_k", "spring_f0")
+        for lo_name, hi_name in (("length_min", "length_max"), ("joint_lower", "joint_upper")):
+            lo, hi = getattr(self, lo_name), getattr(self, hi_name)
+            if not all(math.isfinite(x) for x in lo + hi):
+                raise NonFiniteError(f"LimbInfo.{lo_name}/{hi_name} have non-finite values")
+            if any(a > b for a, b in zip(lo, hi, strict=True)):
+                raise SchemaError(f"LimbInfo.{lo_name} must be <= {hi_name} element-wise")
 
     @property
     def n_muscles(self) -> int:
