@@ -13,8 +13,12 @@ from importlib.metadata import version
 
 # name -> (module, one-line help). Order is the order shown by --help.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "plant": ("musclenet.plant.node", "serve a robot driver (MuJoCo sim, mock, or yours) on Zenoh"),
+    "limb": ("musclenet.nodes.limb", "one limb's stretch reflex (one process per limb)"),
+    "scenario": ("musclenet.nodes.scenario", "play a scenario file into the network and trace the run"),
     "launch": ("musclenet.nodes.launch", "run the processes of a TOML launch file"),
     "router": ("musclenet.nodes.router", "a Zenoh router (no zenohd needed) until Ctrl-C"),
+    "record": ("musclenet.nodes.recorder", "record every stream of a robot to Rerun (.rrd, live viewer)"),
 }
 
 

@@ -1,0 +1,260 @@
+"""What every musclenet process shares: a session, a liveliness token, counters, events.
+
+``NodeRuntime`` is the thin shell around a node's own logic: it opens the Zenoh session,
+declares the node's liveliness token and ``info`` queryable, publishes ``NodeEvent`` and
+``NodeStatus`` messages, counts bad input, and turns SIGINT/SIGTERM into a stop flag. It is a
+context manager and always closes the session (a Zenoh session left open hangs the exit).
+
+``Inbox`` hands samples from Zenoh's callback thread to the node's main loop through a
+thread-safe queue, so the main loop can block with a timeout instead of spinning.
+"""
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from importlib.metadata import version
+from types import FrameType
+
+import zenoh
+
+from musclenet.protocol import keys
+from musclenet.protocol.codec import decode, encode
+from musclenet.protocol.errors import ProtocolError
+from musclenet.protocol.messages import Message, NodeEvent, NodeInfo, NodeStatus
+from musclenet.protocol.session import NetworkOptions, open_session
+
+MSGPACK = zenoh.Encoding("application/msgpack")
+#: The GIL hand-off interval for node processes: Zenoh delivers samples on its own threads,
+#: and CPython's default 5 ms switch interval would add up to 5 ms to every hand-off.
+SWITCH_INTERVAL_S = 0.0002
+
+
+@dataclass(frozen=True)
+class Received:
+    """One sample as the main loop sees it."""
+
+    key: str
+    payload: bytes
+    recv_ns: int  # wall clock when Zenoh's thread handed it over
+
+
+class Inbox:
+    """Samples of one subscription, queued for the main loop (FIFO, unbounded).
+
+    For a liveliness subscription the payload is ``b"PUT"`` (token appeared) or
+    ``b"DELETE"`` (token gone).
+    """
+
+    def __init__(self, key_expr: str) -> None:
+        self._queue: queue.SimpleQueue[Received] = queue.SimpleQueue()
+        self.key_expr = key_expr
+        self._sub: zenoh.Subscriber | None = None
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        self._queue.put(Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+
+    def on_token(self, sample: zenoh.Sample) -> None:
+        kind = b"DELETE" if sample.kind == zenoh.SampleKind.DELETE else b"PUT"
+        self._queue.put(Received(str(sample.key_expr), kind, time.time_ns()))
+
+    def get(self, timeout: float | None = None) -> Received | None:
+        """The next sample, waiting up to ``timeout`` seconds (None: forever)."""
+        try:
+            if timeout is not None and timeout <= 0:
+                return self._queue.get_nowait()
+            return self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def drain(self) -> list[Received]:
+        """Every sample queued now, oldest first."""
+        out: list[Received] = []
+        while True:
+            try:
+                out.append(self._queue.get_nowait())
+            except queue.Empty:
+                return out
+
+    def undeclare(self) -> None:
+        if self._sub is not None:
+            self._sub.undeclare()
+            self._sub = None
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM (or by code); the main loop polls it."""
+
+    def __init__(self) -> None:
+        self._event = threading.Event()
+        self.signal_name = ""
+
+    def install(self) -> None:
+        """Route SIGINT and SIGTERM here (main thread only)."""
+        signal.signal(signal.SIGINT, self._handler)
+        signal.signal(signal.SIGTERM, self._handler)
+
+    def _handler(self, signum: int, _frame: FrameType | None) -> None:
+        self.signal_name = signal.Signals(signum).name
+        self._event.set()
+
+    def set(self) -> None:
+        self._event.set()
+
+    def __bool__(self) -> bool:
+        return self._event.is_set()
+
+    def wait(self, timeout: float) -> bool:
+        return self._event.wait(timeout)
+
+
+class NodeRuntime:
+    """Session, token, info queryable, events, status and bad-input counters of one node."""
+
+    def __init__(self, opts: NetworkOptions, kind: str, name: str,
+                 info: Callable[[], Message] | None = None, status_period: float = 1.0) -> None:
+        self.opts = opts
+        self.kind = keys.validate_name(kind, "node kind")
+        self.name = keys.validate_name(name, "node name")
+        self.node = f"{kind}/{name}"
+        self.counters: Counter[str] = Counter()
+        self.stop = StopFlag()
+        self._info = info
+        self._status_period = status_period
+        self._last_status = 0.0
+        self._last_report: dict[str, float] = {}
+        self.session: zenoh.Session | None = None
+        self._token: zenoh.LivelinessToken | None = None
+        self._queryable: zenoh.Queryable | None = None
+        self._publishers: dict[str, zenoh.Publisher] = {}
+
+    # -- lifecycle --------------------------------------------------------------------------
+    def __enter__(self) -> NodeRuntime:
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        self.session = open_session(self.opts)
+        return self
+
+    def announce(self) -> None:
+        """Declare the ``info`` queryable and the liveliness token.
+
+        Call it after the node's subscribers exist: whoever finds the node by its token or
+        its info can then count on its subscriptions being in place.
+        """
+        assert self.session is not None
+        if self._info is not None and self._queryable is None:
+            self._queryable = self.session.declare_queryable(self.key(self.name, keys.INFO),
+                                                             self._answer_info)
+        self._token = self.session.liveliness().declare_token(
+            keys.liveliness_key(self.opts.root, self.opts.robot, self.kind, self.name))
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (idempotent)."""
+        if self.session is None:
+            return
+        session, self.session = self.session, None
+        try:
+            if self._token is not None:
+                self._token.undeclare()
+            for pub in self._publishers.values():
+                pub.undeclare()
+        finally:
+            session.close()
+
+    # -- helpers ----------------------------------------------------------------------------
+    def key(self, segment: str, stream: str) -> str:
+        return keys.key(self.opts.root, self.opts.robot, segment, stream)
+
+    def publisher(self, key_expr: str, realtime: bool = False) -> zenoh.Publisher:
+        """A (cached) msgpack publisher; ``realtime``: REAL_TIME priority, BLOCK on congestion."""
+        pub = self._publishers.get(key_expr)
+        if pub is None:
+            assert self.session is not None
+            if realtime:
+                pub = self.session.declare_publisher(
+                    key_expr, encoding=MSGPACK, congestion_control=zenoh.CongestionControl.BLOCK,
+                    priority=zenoh.Priority.REAL_TIME, express=True)
+            else:
+                pub = self.session.declare_publisher(
+                    key_expr, encoding=MSGPACK, congestion_control=zenoh.CongestionControl.BLOCK)
+            self._publishers[key_expr] = pub
+        return pub
+
+    def publish(self, key_expr: str, msg: Message, realtime: bool = False) -> None:
+        self.publisher(key_expr, realtime).put(encode(msg))
+
+    def inbox(self, key_expr: str) -> Inbox:
+        """Subscribe to ``key_expr``; samples queue in the returned Inbox."""
+        assert self.session is not None
+        box = Inbox(key_expr)
+        box._sub = self.session.declare_subscriber(key_expr, box.on_sample)
+        return box
+
+    def liveliness_inbox(self, key_expr: str, history: bool = False) -> Inbox:
+        """Subscribe to liveliness tokens under ``key_expr`` (payload b"PUT" / b"DELETE")."""
+        assert self.session is not None
+        box = Inbox(key_expr)
+        box._sub = self.session.liveliness().declare_subscriber(key_expr, box.on_token, history=history)
+        return box
+
+    def _answer_info(self, query: zenoh.Query) -> None:
+        assert self._info is not None
+        query.reply(query.key_expr, encode(self._info()), encoding=MSGPACK)
+
+    def node_info(self, answers: tuple[str, ...] = (), period_ticks: int = 0) -> NodeInfo:
+        return NodeInfo(kind=self.kind, name=self.name, answers=answers, period_ticks=period_ticks,
+                        version=version("musclenet"), pid=os.getpid())
+
+    def event(self, kind: str, text: str, level: str = "info", *, seq: int = -1, t: float = 0.0,
+              limb: str = "", data: dict[str, float] | None = None, echo: bool = True) -> None:
+        """Publish a NodeEvent on ``{root}/{robot}/{name}/events`` (and print it)."""
+        msg = NodeEvent(node=self.node, kind=kind, text=text, level=level, seq=seq, t=t,
+                        stamp_ns=time.time_ns(), limb=limb, data=data or {})
+        if echo:
+            print(f"[{self.node}] {level}: {kind}: {text}", flush=True)
+        if self.session is not None:
+            self.publish(self.key(self.name, keys.EVENTS), msg)
+
+    def bad_input(self, what: str, key_expr: str, error: Exception | str, *, seq: int = -1,
+                  t: float = 0.0) -> None:
+        """Count a dropped message and report it (at most once a second per kind)."""
+        counter = f"dropped_{what}"
+        self.counters[counter] += 1
+        now = time.monotonic()
+        if now - self._last_report.get(counter, -1e9) >= 1.0:
+            self._last_report[counter] = now
+            self.event("bad_input", f"dropped {what} on {key_expr}: {error} "
+                       f"({self.counters[counter]} so far)", "warn", seq=seq, t=t,
+                       data={"count": float(self.counters[counter])})
+
+    def decode_or_count(self, rx: Received, expect: type[Message], what: str) -> Message | None:
+        """Decode ``rx`` as ``expect``; on failure count, report, and return None."""
+        try:
+            return decode(rx.payload, expect)
+        except ProtocolError as exc:
+            self.bad_input(what, rx.key, exc)
+            return None
+
+    def maybe_status(self, t: float = 0.0, force: bool = False) -> None:
+        """Publish NodeStatus with the counters if the status period has passed."""
+        now = time.monotonic()
+        if force or now - self._last_status >= self._status_period:
+            self._last_status = now
+            if self.session is not None:
+                self.publish(self.key(self.name, keys.STATUS),
+                             NodeStatus(node=self.node, stamp_ns=time.time_ns(), t=t,
+                                        counters={k: float(v) for k, v in self.counters.items()}))
+
+    def query(self, key_expr: str, timeout: float = 1.0) -> list[bytes]:
+        """Payloads of the ok replies to a get on ``key_expr``."""
+        assert self.session is not None
+        return [r.ok.payload.to_bytes() for r in self.session.get(key_expr, timeout=timeout)
+                if r.ok is not None]

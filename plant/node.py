@@ -1,0 +1,406 @@
+"""``musclenet plant``: a driver served on Zenoh.
+
+Each control tick k (t = k / control_hz) the plant
+
+1. reads every limb from the driver and publishes one ``SensorFrame`` per limb,
+2. collects commands: in ``lockstep`` it waits until every registered controller answered
+   tick k (or ``--deadline`` passes, which is counted and reported); in ``realtime`` it
+   paces to the wall clock and keeps the newest valid command per limb,
+3. applies due disturbances, gates the commands (shape, range, motor speed) and writes them.
+
+A limb whose commands stop for longer than ``--watchdog`` is held at its last valid
+reference (the driver keeps it) and a ``watchdog_hold`` event is published; a limb whose
+process disappears (liveliness) is held at once (``controller_lost``).
+"""
+from __future__ import annotations
+
+import argparse
+import heapq
+import json
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from musclenet.nodes.runtime import NodeRuntime, Received
+from musclenet.plant.controllers import ControllerRegistry
+from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription
+from musclenet.plant.drivers import DriverSpecError, make_driver, parse_sets
+from musclenet.plant.safety import CommandGate, CommandRejected
+from musclenet.protocol import keys
+from musclenet.protocol.messages import (
+    BaseReference,
+    DisturbanceRequest,
+    MuscleCommand,
+    PlantInfo,
+    SensorFrame,
+)
+from musclenet.protocol.session import add_network_arguments, network_options
+
+CLOCKS = ("realtime", "lockstep")
+
+
+@dataclass
+class PlantConfig:
+    """How the plant runs its driver (everything but the network)."""
+
+    clock: str = "realtime"
+    deadline_s: float = 1.0  # lockstep: longest wait for one tick's answers
+    miss_limit: int = 3  # lockstep: consecutive misses before a node stops being waited for
+    watchdog_s: float = 0.1  # commands older than this put the limb on hold
+    duration_s: float = 0.0  # sim seconds to run (0: until stopped)
+    wait_for: tuple[str, ...] = ()  # node names that must be up before tick 0
+    wait_timeout_s: float = 30.0
+
+
+@dataclass
+class LimbChannel:
+    """The plant's per-limb bookkeeping."""
+
+    name: str
+    gate: CommandGate
+    sensors_key: str
+    target: np.ndarray  # newest valid reference (before slew limiting)
+    last_cmd_wall: float = 0.0
+    got_command: bool = False
+    held: bool = False
+    base_seq: int = -1
+    last_seq: int = -1  # seq of the newest command taken
+
+
+@dataclass
+class TickStats:
+    ticks: int = 0
+    periods: list[float] = field(default_factory=list)
+    deadline_misses: int = 0
+    stale_commands: int = 0
+    rejected_commands: int = 0
+    applied_commands: int = 0
+    disturbances: int = 0
+
+
+class Plant:
+    """The plant loop around one driver. ``run()`` returns the process exit code."""
+
+    def __init__(self, driver: Driver, rt: NodeRuntime, config: PlantConfig) -> None:
+        self.driver = driver
+        self.rt = rt
+        self.cfg = config
+        self.desc: RobotDescription = driver.describe()
+        self.dt = 1.0 / self.desc.control_hz
+        self.stats = TickStats()
+        self.limbs: dict[str, LimbChannel] = {}
+        self._disturbances: list[tuple[float, int, DisturbanceRequest]] = []
+        self._dist_counter = 0
+
+    def info(self) -> PlantInfo:
+        return PlantInfo(robot=self.desc.robot, limbs=self.desc.limbs, control_hz=self.desc.control_hz,
+                         physics_hz=self.desc.physics_hz, clock=self.cfg.clock,
+                         driver=type(self.driver).__name__)
+
+    # -- setup ------------------------------------------------------------------------------
+    def _setup(self, first: dict[str, np.ndarray]) -> None:
+        for limb in self.desc.limbs:
+            ref = np.asarray(first[limb.name], dtype=np.float64)
+            self.limbs[limb.name] = LimbChannel(
+                name=limb.name, gate=CommandGate(limb, self.dt, ref.copy()),
+                sensors_key=self.rt.key(limb.name, keys.SENSORS), target=ref.copy())
+            self.rt.publisher(self.limbs[limb.name].sensors_key, realtime=True)
+        assert self.rt.session is not None
+        self.commands = self.rt.inbox(f"{self.rt.opts.root}/{self.rt.opts.robot}/*/{keys.COMMAND}")
+        self.bases = self.rt.inbox(f"{self.rt.opts.root}/{self.rt.opts.robot}/*/{keys.BASE}")
+        self.requests = self.rt.inbox(self.rt.key(keys.PLANT, keys.DISTURBANCE))
+        self.registry = ControllerRegistry(self.rt.session, self.rt.opts.root, self.rt.opts.robot)
+        self.registry.start()
+
+    def _wait_for_nodes(self) -> bool:
+        if not self.cfg.wait_for:
+            return True
+        deadline = time.monotonic() + self.cfg.wait_timeout_s
+        missing = set(self.cfg.wait_for)
+        print(f"[plant] waiting for {sorted(missing)}", flush=True)
+        while missing and not self.rt.stop:
+            self._poll_registry()
+            missing = {n for n in self.cfg.wait_for if n not in self.registry.nodes}
+            if time.monotonic() > deadline:
+                self.rt.event("wait_timeout", f"nodes not up after {self.cfg.wait_timeout_s:.0f} s: "
+                              f"{sorted(missing)}", "error")
+                return False
+            self.rt.stop.wait(0.01)
+        return not self.rt.stop
+
+    def _poll_registry(self, seq: int = -1, t: float = 0.0) -> None:
+        for change in self.registry.poll():
+            if change.info is None:
+                self.rt.event("node_down", f"{change.kind}/{change.name} went away", "warn", seq=seq, t=t)
+                if change.name in self.limbs:
+                    self._hold(self.limbs[change.name], "controller_lost", seq, t)
+            else:
+                text = f"{change.kind}/{change.name} up, answers {list(change.info.answers)} " \
+                       f"every {change.info.period_ticks} tick(s)"
+                self.rt.event("node_up", text + (f" ({change.error})" if change.error else ""),
+                              seq=seq, t=t)
+
+    # -- per tick ---------------------------------------------------------------------------
+    def _hold(self, ch: LimbChannel, why: str, seq: int, t: float) -> None:
+        if not ch.held:
+            ch.held = True
+            ch.target = ch.gate.applied.copy()
+            self.rt.event(why, f"{ch.name} held at its last valid reference", "warn", seq=seq, t=t,
+                          limb=ch.name)
+
+    def _take_command(self, rx: Received, seq: int, t: float, lockstep: bool) -> MuscleCommand | None:
+        try:
+            parsed = keys.parse_key(rx.key)
+        except ValueError as exc:
+            self.rt.bad_input("command", rx.key, exc, seq=seq, t=t)
+            return None
+        ch = self.limbs.get(parsed.limb)
+        if ch is None:
+            self.rt.bad_input("command", rx.key, f"no limb {parsed.limb!r}", seq=seq, t=t)
+            return None
+        cmd = self.rt.decode_or_count(rx, MuscleCommand, "command")
+        if cmd is None:
+            return None
+        try:
+            ref = ch.gate.check(cmd)
+        except CommandRejected as exc:
+            self.stats.rejected_commands += 1
+            self.rt.bad_input("command", rx.key, exc, seq=seq, t=t)
+            return None
+        if (lockstep and cmd.seq != seq) or cmd.seq <= ch.last_seq:
+            self.stats.stale_commands += 1
+            self.rt.counters["stale_commands"] += 1
+            return None
+        ch.last_seq = cmd.seq
+        ch.target = ref
+        ch.last_cmd_wall = time.monotonic()
+        ch.got_command = True
+        if ch.held:
+            ch.held = False
+            self.rt.event("watchdog_resume", f"{ch.name} commanded again", seq=seq, t=t, limb=ch.name)
+        self.stats.applied_commands += 1
+        return cmd
+
+    def _take_base(self, rx: Received, seq: int, t: float) -> BaseReference | None:
+        base = self.rt.decode_or_count(rx, BaseReference, "base")
+        if base is None:
+            return None
+        ch = self.limbs.get(base.limb)
+        if ch is None or not rx.key.endswith(f"/{base.limb}/{keys.BASE}"):
+            self.rt.bad_input("base", rx.key, f"base for {base.limb!r} on the wrong key", seq=seq, t=t)
+            return None
+        ch.base_seq = max(ch.base_seq, base.seq)
+        return base
+
+    def _collect_lockstep(self, seq: int, t: float) -> None:
+        due = self.registry.owed(seq)
+        deadline = time.monotonic() + self.cfg.deadline_s
+        while due and not self.rt.stop:
+            got = False
+            for rx in self.commands.drain():
+                got = True
+                cmd = self._take_command(rx, seq, t, lockstep=True)
+                if cmd is not None:
+                    due.discard(("command", cmd.limb))
+            for rx in self.bases.drain():
+                got = True
+                base = self._take_base(rx, seq, t)
+                if base is not None and base.seq == seq:
+                    due.discard(("base", base.limb))
+            self._poll_registry(seq, t)
+            due &= self.registry.owed(seq)  # nodes that went away owe nothing
+            if not due:
+                break
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                self._missed(seq, t, due)
+                break
+            if not got:
+                rx = self.commands.get(timeout=min(remaining, 0.0005))
+                if rx is not None:
+                    cmd = self._take_command(rx, seq, t, lockstep=True)
+                    if cmd is not None:
+                        due.discard(("command", cmd.limb))
+        for node in self.registry.nodes.values():
+            if node.owes(seq) and not (node.owes(seq) & due):
+                node.misses = 0
+
+    def _missed(self, seq: int, t: float, due: set[tuple[str, str]]) -> None:
+        self.stats.deadline_misses += 1
+        self.rt.counters["deadline_misses"] += 1
+        for answer in due:
+            for node in self.registry.owners(answer):
+                node.misses += 1
+                if node.responsive and node.misses >= self.cfg.miss_limit:
+                    node.responsive = False
+                    self.rt.event("unresponsive", f"{node.info.kind}/{node.info.name} missed "
+                                  f"{node.misses} deadlines; no longer waited for", "error", seq=seq, t=t)
+        self.rt.event("deadline_miss", f"tick {seq}: no answer within {self.cfg.deadline_s} s from "
+                      f"{sorted(':'.join(a) for a in due)}", "warn", seq=seq, t=t, echo=False)
+
+    def _collect_realtime(self, seq: int, t: float, wall_deadline: float) -> None:
+        while not self.rt.stop:
+            for rx in self.bases.drain():
+                self._take_base(rx, seq, t)
+            remaining = wall_deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            rx = self.commands.get(timeout=remaining)
+            if rx is not None:
+                self._take_command(rx, seq, t, lockstep=False)
+        self._poll_registry(seq, t)
+
+    def _watchdog(self, seq: int, t: float) -> None:
+        now = time.monotonic()
+        for ch in self.limbs.values():
+            if ch.got_command and not ch.held and now - ch.last_cmd_wall > self.cfg.watchdog_s:
+                self._hold(ch, "watchdog_hold", seq, t)
+
+    def _apply_disturbances(self, seq: int, t: float) -> None:
+        for rx in self.requests.drain():
+            req = self.rt.decode_or_count(rx, DisturbanceRequest, "disturbance")
+            if req is not None:
+                self._dist_counter += 1
+                heapq.heappush(self._disturbances, (req.t_apply, self._dist_counter, req))
+        while self._disturbances and self._disturbances[0][0] <= t + 1e-12:
+            _, _, req = heapq.heappop(self._disturbances)
+            try:
+                self.driver.disturb(Disturbance(kind=req.kind, limb=req.limb, params=dict(req.params)))
+            except (DriverError, ValueError, KeyError) as exc:
+                self.rt.event("disturbance_refused", f"{req.kind} {req.id}: {exc}", "error", seq=seq, t=t,
+                              limb=req.limb)
+                continue
+            self.stats.disturbances += 1
+            self.rt.event("disturbance", f"{req.kind} {req.id} on {req.limb or 'robot'} "
+                          f"{json.dumps(req.params, sort_keys=True)}", seq=seq, t=t, limb=req.limb,
+                          data=dict(req.params))
+
+    def _publish_frames(self, seq: int, t: float, states: dict) -> None:
+        stamp = time.time_ns()
+        for name, ch in self.limbs.items():
+            s = states[name]
+            frame = SensorFrame(limb=name, seq=seq, t=t, stamp_ns=stamp, tension=s.tension,
+                                length=s.length, joint_angle=s.joint_angle,
+                                ref_length=ch.gate.applied, base_seq=ch.base_seq)
+            self.rt.publish(ch.sensors_key, frame, realtime=True)
+
+    # -- main loop --------------------------------------------------------------------------
+    def run(self) -> int:
+        lockstep = self.cfg.clock == "lockstep"
+        self.driver.configure()
+        self.driver.activate()
+        try:
+            first = self.driver.read(0.0, 0.0)
+            refs0 = self.driver.write(0.0, 0.0, {})
+            self._setup({name: refs0.get(name, np.asarray(self.desc.limb(name).length_max)) for name in
+                         (lb.name for lb in self.desc.limbs)})
+            self.rt.announce()
+            if not self._wait_for_nodes():
+                return 1
+            print(f"[plant] running {self.cfg.clock} at {self.desc.control_hz:g} Hz control, "
+                  f"{self.desc.physics_hz:g} Hz physics, limbs {list(self.limbs)}", flush=True)
+            seq, states = 0, first
+            wall0 = time.monotonic()
+            last_wall = wall0
+            n_ticks = round(self.cfg.duration_s * self.desc.control_hz) if self.cfg.duration_s > 0 else -1
+            while not self.rt.stop and seq != n_ticks:
+                t = seq * self.dt
+                self._publish_frames(seq, t, states)
+                if lockstep:
+                    self._collect_lockstep(seq, t)
+                else:
+                    self._collect_realtime(seq, t, wall0 + (seq + 1) * self.dt)
+                self._watchdog(seq, t)
+                self._apply_disturbances(seq, t)
+                commands = {name: ch.gate.slew(ch.target) for name, ch in self.limbs.items()}
+                self.driver.write(t, self.dt, commands)
+                states = self.driver.read(t + self.dt, self.dt)
+                now = time.monotonic()
+                self.stats.periods.append(now - last_wall)
+                last_wall = now
+                seq += 1
+                self.stats.ticks = seq
+                self.rt.maybe_status(t)
+            self.rt.event("plant_stopped", f"stopped after {seq} ticks ({seq * self.dt:.3f} s sim, "
+                          f"{time.monotonic() - wall0:.2f} s wall)" +
+                          (f" by {self.rt.stop.signal_name}" if self.rt.stop.signal_name else ""))
+            self.rt.maybe_status(seq * self.dt, force=True)
+            return 0
+        finally:
+            self.driver.deactivate()
+            self.driver.close()
+            if hasattr(self, "registry"):
+                self.registry.stop()
+            self._report()
+
+    def _report(self) -> None:
+        periods = np.asarray(self.stats.periods[1:]) * 1e6
+        summary = {
+            "ticks": self.stats.ticks,
+            "sim_time_s": self.stats.ticks * self.dt,
+            "deadline_misses": self.stats.deadline_misses,
+            "stale_commands": self.stats.stale_commands,
+            "rejected_commands": self.stats.rejected_commands,
+            "applied_commands": self.stats.applied_commands,
+            "disturbances": self.stats.disturbances,
+            "dropped": {k: v for k, v in self.rt.counters.items() if k.startswith("dropped_")},
+        }
+        if periods.size:
+            summary["tick_period_us"] = {q: round(float(np.percentile(periods, p)), 1)
+                                         for q, p in (("p50", 50), ("p99", 99), ("max", 100))}
+        print(f"[plant] summary {json.dumps(summary)}", flush=True)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--driver", default="mujoco",
+                        help="driver: 'mujoco' (default), 'mock', or 'package.module:Class'")
+    parser.add_argument("--clock", choices=CLOCKS, default="realtime",
+                        help="realtime: paced to the wall clock; lockstep: step when every "
+                             "registered controller answered the tick (default: realtime)")
+    parser.add_argument("--control-hz", type=float, default=None,
+                        help="control (sensor frame / command) rate; default: the driver's (500 Hz)")
+    parser.add_argument("--physics-hz", type=float, default=None,
+                        help="physics step rate for simulated drivers; default: the driver's")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the driver (default 0)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="driver option (repeatable), e.g. --set tension_noise=0.2")
+    parser.add_argument("--deadline", type=float, default=1.0,
+                        help="lockstep: seconds to wait for a tick's answers (default 1.0)")
+    parser.add_argument("--watchdog", type=float, default=0.1,
+                        help="hold a limb whose commands stopped for this many s (default 0.1)")
+    parser.add_argument("--duration", type=float, default=0.0,
+                        help="stop after this many simulated seconds (default: run until stopped)")
+    parser.add_argument("--wait-for", default="",
+                        help="comma-separated node names that must be up before tick 0")
+    parser.add_argument("--wait-timeout", type=float, default=30.0,
+                        help="seconds to wait for --wait-for nodes (default 30)")
+    add_network_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    options = parse_sets(args.set)
+    options["seed"] = str(args.seed)
+    for name in ("control_hz", "physics_hz"):
+        if getattr(args, name) is not None:
+            options[name] = str(getattr(args, name))
+    try:
+        driver = make_driver(args.driver, options)
+    except (DriverSpecError, ValueError, DriverError) as exc:
+        print(f"musclenet plant: {exc}", flush=True)
+        return 2
+    config = PlantConfig(clock=args.clock, deadline_s=args.deadline, watchdog_s=args.watchdog,
+                         duration_s=args.duration,
+                         wait_for=tuple(n for n in args.wait_for.split(",") if n),
+                         wait_timeout_s=args.wait_timeout)
+    opts = network_options(args)
+    plant: Plant | None = None
+
+    def info() -> PlantInfo:
+        assert plant is not None
+        return plant.info()
+
+    with NodeRuntime(opts, keys.PLANT, keys.PLANT, info=info) as rt:
+        rt.stop.install()
+        plant = Plant(driver, rt, config)
+        return plant.run()

@@ -1,0 +1,57 @@
+"""The plant's command gate: what reaches the driver is valid and motor-feasible.
+
+Pure logic (no Zenoh, no clock): the plant process feeds decoded commands in and gets either
+the reference to apply or a reason for refusing it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from musclenet.protocol.messages import LimbInfo, MuscleCommand
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class CommandRejected(ValueError):
+    """A command that must never be applied; the message says why."""
+
+
+@dataclass
+class CommandGate:
+    """Validates one limb's commands and slew-limits its reference to the motor speed."""
+
+    limb: LimbInfo
+    control_dt: float
+    applied: FloatArray  # the reference currently applied (m)
+
+    def __post_init__(self) -> None:
+        self._lo = np.asarray(self.limb.length_min, dtype=np.float64)
+        self._hi = np.asarray(self.limb.length_max, dtype=np.float64)
+        self._max_step = self.limb.max_length_rate * self.control_dt
+
+    def check(self, cmd: MuscleCommand) -> FloatArray:
+        """Return the validated reference of ``cmd`` or raise ``CommandRejected``."""
+        if cmd.limb != self.limb.name:
+            raise CommandRejected(f"command for limb {cmd.limb!r} on {self.limb.name!r}'s key")
+        ref = cmd.ref_length
+        if ref.shape != self._lo.shape:
+            raise CommandRejected(f"ref_length has {ref.size} elements, {self.limb.name} has "
+                                  f"{self._lo.size} muscles")
+        if not np.isfinite(ref).all():  # the codec refuses these too; drivers may call directly
+            raise CommandRejected("ref_length has non-finite values")
+        bad = np.flatnonzero((ref < self._lo) | (ref > self._hi))
+        if bad.size:
+            i = int(bad[0])
+            raise CommandRejected(
+                f"ref_length[{i}] = {ref[i]:.4f} m outside [{self._lo[i]:.4f}, {self._hi[i]:.4f}] m "
+                f"({bad.size} muscle(s) out of range)")
+        return ref
+
+    def slew(self, target: FloatArray) -> FloatArray:
+        """Move the applied reference toward ``target`` by at most the motor's speed × dt."""
+        step = np.clip(target - self.applied, -self._max_step, self._max_step)
+        self.applied = self.applied + step
+        return self.applied
