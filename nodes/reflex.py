@@ -9,8 +9,8 @@ Behaviour (Kawaharazuka et al., Sec. III-A), per muscle i, at tick k:
   paper's general form on the muscle's stretch instead (``trigger="velocity"``, see
   ``stretch_estimate``).
 * response: the reference length is shortened by Δl_stretch at once (offset −Δl at tick k)
-  and loosened back linearly, reaching 0 at t_trigger + Δt_loose. A reflex is *active* while
-  t − t_trigger < Δt_loose.
+  and loosened back linearly, reaching exactly 0 at t_trigger + Δt_loose. A reflex is
+  *active* while t − t_trigger < Δt_loose (compared with a 1 ns tolerance, ``TIME_EPS``).
 * inhibition: while muscle i is active, the muscles ``inhibition[i]`` cannot trigger.
   Inhibition comes from reflexes active *before* this tick, so several muscles (neighbours
   included) may trigger on the same tick, as the paper's #9 and #10 did.
@@ -35,6 +35,11 @@ from musclenet.protocol.messages import ReflexParams, SensorFrame
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+
+#: Tolerance (s) of the "reflex still active" comparison. Sim time t = k / control_hz is a
+#: float, so t_trigger + Δt_loose - t_trigger can come out a few ulps below Δt_loose; without
+#: it, about one reflex in twenty would stay active (with a ~1e-18 m offset) one tick too long.
+TIME_EPS = 1e-9
 
 
 def stretch_estimate(length: FloatArray, tension: FloatArray, spring_k: float,
@@ -110,7 +115,7 @@ class ReflexState:
 
     def active(self, t: float) -> BoolArray:
         """Muscles whose reflex is still loosening at time ``t``."""
-        return (t - self.t_start) < self.duration
+        return (t - self.t_start) < self.duration - TIME_EPS
 
     def offsets(self, t: float) -> FloatArray:
         """Reference-length offsets (m, negative = shortened) at time ``t``."""
