@@ -1,0 +1,234 @@
+"""Disturbances on the simulated robot: impacts, a dropped bag, a dumbbell pick-up, fixtures.
+
+Each request is applied at the simulation's current time. Bodies the disturbances need (the bag,
+the bar, the bar's support) are pre-allocated in the MJCF and parked out of the way with weld
+equalities; a request un-parks them. Parameter names, units and defaults are in plant/README.md
+and in ``PARAMS`` below (unknown names are rejected so typos do not silently use defaults).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from musclenet.plant.driver import Disturbance, DriverError
+
+# kind -> {param: default}; None means "optional, no default".
+PARAMS: dict[str, dict[str, float | None]] = {
+    "impact": {"peak_force": 100.0, "duration": 0.03, "distance": 0.20,
+               "fx": None, "fy": None, "fz": None},
+    "drop": {"mass": 3.6, "height": 0.20, "distance": 0.18},
+    "dumbbell": {"mass": 10.0},
+    "fix_upper_arm": {},
+    "release": {},
+}
+FOREARM_RADIUS = 0.03  # m, must match the forearm capsule in the MJCF
+BAG_HALF_HEIGHT = 0.04  # m, must match the bag box in the MJCF
+BAR_RADIUS = 0.02  # m, dumbbell capsule radius
+SUPPORT_HALF_HEIGHT = 0.02  # m
+
+
+@dataclass
+class _Impact:
+    body: int
+    local_point: np.ndarray  # in the ulna body frame
+    force: np.ndarray  # world peak force vector, N
+    t0: float
+    duration: float
+
+
+def _params(req: Disturbance) -> dict[str, float | None]:
+    if req.kind not in PARAMS:
+        raise DriverError(f"unknown disturbance kind {req.kind!r}; known: {sorted(PARAMS)}")
+    allowed = PARAMS[req.kind]
+    unknown = sorted(set(req.params) - set(allowed))
+    if unknown:
+        raise DriverError(f"{req.kind}: unknown params {unknown}; allowed {sorted(allowed)}")
+    out = dict(allowed)
+    for k, v in req.params.items():
+        if not np.isfinite(v):
+            raise DriverError(f"{req.kind}: param {k} must be finite, got {v}")
+        out[k] = float(v)
+    return out
+
+
+class Disturbances:
+    """Owns the disturbance bodies/equalities of one MjModel/MjData pair."""
+
+    def __init__(self, m: mujoco.MjModel, d: mujoco.MjData, prefixes: dict[str, str]) -> None:
+        self.m, self.d = m, d
+        self.prefixes = prefixes  # limb name -> MJCF prefix
+        self.impacts: list[_Impact] = []
+        b = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
+        e = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, n)  # noqa: E731
+        self.bag_body = b("drop_bag")
+        self.bar_body = b("dumbbell")
+        self.support_mocap = int(m.body_mocapid[b("bar_support")])
+        self.bag_park_eq = e("drop_bag_park")
+        self.bar_park_eq = e("dumbbell_park")
+        self.grasp_eq = {"left": e("left_grasp"), "right": e("right_grasp")}
+        self.fix_eq = {
+            p: [e(f"{p}_fix_{j}") for j in ("S_p", "S_r", "S_y")] for p in prefixes.values()
+        }
+        self.bag_qadr = int(m.jnt_qposadr[m.body_jntadr[self.bag_body]])
+        self.bag_vadr = int(m.jnt_dofadr[m.body_jntadr[self.bag_body]])
+        self.bar_qadr = int(m.jnt_qposadr[m.body_jntadr[self.bar_body]])
+        self.bar_vadr = int(m.jnt_dofadr[m.body_jntadr[self.bar_body]])
+        self.bag_mass0 = float(m.body_mass[self.bag_body])
+        self.bag_inertia0 = m.body_inertia[self.bag_body].copy()
+        self.bar_mass0 = float(m.body_mass[self.bar_body])
+        self.bar_inertia0 = m.body_inertia[self.bar_body].copy()
+        self.support_park = d.mocap_pos[self.support_mocap].copy()
+        self.bar_site = {
+            "left": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "bar_grip_left"),
+            "right": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "bar_grip_right"),
+        }
+        self.hand_site = {
+            s: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{s}_grip") for s in ("left", "right")
+        }
+
+    # ---- helpers -------------------------------------------------------------------------
+    def _prefix(self, limb: str) -> str:
+        if limb not in self.prefixes:
+            raise DriverError(f"disturbance needs limb in {sorted(self.prefixes)}, got {limb!r}")
+        return self.prefixes[limb]
+
+    def _id(self, obj: mujoco.mjtObj, name: str) -> int:
+        return mujoco.mj_name2id(self.m, obj, name)
+
+    def _forearm_point(self, prefix: str, distance: float) -> tuple[int, np.ndarray, np.ndarray]:
+        """(ulna body id, local point, world point) at ``distance`` m from the elbow."""
+        body = self._id(mujoco.mjtObj.mjOBJ_BODY, f"{prefix}_ulna")
+        local = np.array([0.0, 0.0, -distance])
+        world = self.d.xpos[body] + self.d.xmat[body].reshape(3, 3) @ local
+        return body, local, world
+
+    # ---- requests -------------------------------------------------------------------------
+    def apply(self, req: Disturbance) -> None:
+        """Start the disturbance ``req`` now (raises DriverError on a bad request)."""
+        p = _params(req)
+        mujoco.mj_kinematics(self.m, self.d)  # up-to-date poses for placing things
+        getattr(self, f"_{req.kind}")(req.limb, p)
+
+    def _impact(self, limb: str, p: dict[str, float | None]) -> None:
+        prefix = self._prefix(limb)
+        distance, duration = float(p["distance"]), float(p["duration"])
+        if not 0.0 <= distance <= 0.3 or duration <= 0:
+            raise DriverError("impact: distance must be in [0, 0.3] m and duration > 0 s")
+        body, local, world = self._forearm_point(prefix, distance)
+        explicit = [p[k] for k in ("fx", "fy", "fz")]
+        if any(v is not None for v in explicit):
+            force = np.array([0.0 if v is None else float(v) for v in explicit])
+        else:
+            # Direction that extends the elbow: positive E-p rotation moves the point along
+            # axis × r (E-p increases toward 0 = extension).
+            jid = self._id(mujoco.mjtObj.mjOBJ_JOINT, f"{prefix}_E_p")
+            axis = self.d.xaxis[jid]
+            r = world - self.d.xanchor[jid]
+            direction = np.cross(axis, r)
+            direction /= np.linalg.norm(direction)
+            force = float(p["peak_force"]) * direction
+        self.impacts.append(_Impact(body, local, force, float(self.d.time), duration))
+
+    def _drop(self, limb: str, p: dict[str, float | None]) -> None:
+        prefix = self._prefix(limb)
+        mass, height, distance = float(p["mass"]), float(p["height"]), float(p["distance"])
+        if mass <= 0 or height < 0 or not 0.0 <= distance <= 0.3:
+            raise DriverError("drop: need mass > 0 kg, height >= 0 m, distance in [0, 0.3] m")
+        _, _, world = self._forearm_point(prefix, distance)
+        scale = mass / self.bag_mass0
+        self.m.body_mass[self.bag_body] = mass
+        self.m.body_inertia[self.bag_body] = self.bag_inertia0 * scale
+        self.d.eq_active[self.bag_park_eq] = 0
+        q = self.d.qpos[self.bag_qadr:self.bag_qadr + 7]
+        q[:3] = world + np.array([0.0, 0.0, FOREARM_RADIUS + height + BAG_HALF_HEIGHT])
+        q[3:] = (1.0, 0.0, 0.0, 0.0)
+        self.d.qvel[self.bag_vadr:self.bag_vadr + 6] = 0.0
+
+    def _dumbbell(self, limb: str, p: dict[str, float | None]) -> None:
+        mass = float(p["mass"])
+        if mass <= 0:
+            raise DriverError("dumbbell: mass must be > 0 kg")
+        pl = self.d.site_xpos[self.hand_site["left"]].copy()
+        pr = self.d.site_xpos[self.hand_site["right"]].copy()
+        span = pl - pr
+        half = 0.5 * float(np.linalg.norm(span))
+        centre = 0.5 * (pl + pr)
+        quat = np.zeros(4)
+        mujoco.mju_quatZ2Vec(quat, span)
+        self.m.body_mass[self.bar_body] = mass
+        self.m.body_inertia[self.bar_body] = self.bar_inertia0 * (mass / self.bar_mass0)
+        self.m.site_pos[self.bar_site["left"]] = (0.0, 0.0, half)
+        self.m.site_pos[self.bar_site["right"]] = (0.0, 0.0, -half)
+        self.d.eq_active[self.bar_park_eq] = 0
+        q = self.d.qpos[self.bar_qadr:self.bar_qadr + 7]
+        q[:3] = centre
+        q[3:] = quat
+        self.d.qvel[self.bar_vadr:self.bar_vadr + 6] = 0.0
+        # The support carries the bar until the hands lift it off.
+        self.d.mocap_pos[self.support_mocap] = centre - np.array(
+            [0.0, 0.0, BAR_RADIUS + SUPPORT_HALF_HEIGHT]
+        )
+        for eq in self.grasp_eq.values():
+            self.d.eq_active[eq] = 1
+
+    def _fix_upper_arm(self, limb: str, p: dict[str, float | None]) -> None:
+        prefix = self._prefix(limb)
+        for eq, j in zip(self.fix_eq[prefix], ("S_p", "S_r", "S_y"), strict=True):
+            jid = self._id(mujoco.mjtObj.mjOBJ_JOINT, f"{prefix}_{j}")
+            adr = self.m.jnt_qposadr[jid]
+            self.m.eq_data[eq, 0] = self.d.qpos[adr] - self.m.qpos0[adr]
+            self.d.eq_active[eq] = 1
+
+    def _release(self, limb: str, p: dict[str, float | None]) -> None:
+        if limb:
+            prefix = self._prefix(limb)
+            for eq in self.fix_eq[prefix]:
+                self.d.eq_active[eq] = 0
+            return
+        for eqs in self.fix_eq.values():
+            for eq in eqs:
+                self.d.eq_active[eq] = 0
+        self.impacts.clear()
+        self.park()
+
+    def park(self) -> None:
+        """Put the bag, bar and support back to their parking places (qpos0)."""
+        m, d = self.m, self.d
+        for qadr, vadr, eq in ((self.bag_qadr, self.bag_vadr, self.bag_park_eq),
+                               (self.bar_qadr, self.bar_vadr, self.bar_park_eq)):
+            d.qpos[qadr:qadr + 7] = m.qpos0[qadr:qadr + 7]
+            d.qvel[vadr:vadr + 6] = 0.0
+            d.eq_active[eq] = 1
+        for eq in self.grasp_eq.values():
+            d.eq_active[eq] = 0
+        d.mocap_pos[self.support_mocap] = self.support_park
+
+    # ---- per substep --------------------------------------------------------------------
+    def step_forces(self) -> None:
+        """Set ``xfrc_applied`` for the impacts active at the current time (cheap if none)."""
+        if not self.impacts:
+            return
+        d = self.d
+        t = float(d.time)
+        touched: set[int] = set()
+        alive: list[_Impact] = []
+        for imp in self.impacts:
+            if imp.body not in touched:
+                d.xfrc_applied[imp.body] = 0.0
+                touched.add(imp.body)
+            s = (t - imp.t0) / imp.duration
+            if s > 1.0:
+                continue
+            alive.append(imp)
+            if s < 0.0:
+                continue
+            f = imp.force * np.sin(np.pi * s)
+            point = d.xpos[imp.body] + d.xmat[imp.body].reshape(3, 3) @ imp.local_point
+            d.xfrc_applied[imp.body, :3] += f
+            d.xfrc_applied[imp.body, 3:] += np.cross(point - d.xipos[imp.body], f)
+        self.impacts = alive
+        if not alive:
+            for b in touched:
+                d.xfrc_applied[b] = 0.0

@@ -1,0 +1,114 @@
+"""The muscle motor layer: length-based muscle stiffness control on a geared, limited motor.
+
+Per muscle the motor winds a wire whose paid-out length ``w`` (m) is what its encoder reads
+(the "muscle length measured at the motor"). The target tension is the length-based stiffness
+law reported for Musashi-class robots,
+
+    T_target = T_const + max(0, K_stiff · (w − l_ref)),
+
+and the motor tracks it through a tension loop that commands wire speed,
+
+    v_cmd = clip(G · (f − T_target), ±v_max)           (pay out when over-tensioned)
+
+which a geared DC motor follows with a first-order speed response (time constant tau_v) and a
+bounded acceleration a_max (reflected rotor inertia through the high reduction, driven by a
+bounded motor torque). Two physical limits are always on: the speed limit v_max and the tension
+limit f_max (above it the gearbox is back-driven; see ``yield_to``).
+
+All functions are vectorised over every muscle of the robot and update arrays in place; this
+runs once per physics substep, so it must not loop over muscles in Python.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from musclenet.plant.driver import FloatArray
+
+
+@dataclass(frozen=True)
+class MotorParams:
+    """Stiffness law and motor limits (SI)."""
+
+    t_const: float  # N, tension held when the wire is at or inside l_ref
+    k_stiff: float  # N/m, stiffness-law slope beyond l_ref
+    tension_gain: float  # m/s per N, tension-loop admittance G
+    v_max: float  # m/s, no-load wire speed of the geared motor
+    a_max: float  # m/s^2, largest wire acceleration the motor can produce
+    tau_v: float  # s, speed-loop time constant
+
+    def __post_init__(self) -> None:
+        for name in ("k_stiff", "tension_gain", "v_max", "a_max", "tau_v"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"motor parameter {name} must be > 0, got {getattr(self, name)}")
+        if self.t_const < 0:
+            raise ValueError("t_const must be >= 0")
+
+
+class MotorBank:
+    """State (wire length ``w``, wire speed ``v``) of every motor, updated in place."""
+
+    def __init__(self, params: MotorParams, w_min: FloatArray, w_max: FloatArray) -> None:
+        self.p = params
+        self.w_min = np.asarray(w_min, dtype=np.float64).copy()
+        self.w_max = np.asarray(w_max, dtype=np.float64).copy()
+        n = self.w_min.shape[0]
+        self.w = np.zeros(n)
+        self.v = np.zeros(n)
+        self._tmp = np.zeros(n)
+        self._dv = np.zeros(n)
+
+    def reset(self, w: FloatArray) -> None:
+        """Set the wire lengths (m) and stop the motors."""
+        np.clip(w, self.w_min, self.w_max, out=self.w)
+        self.v[:] = 0.0
+
+    def target_tension(self, l_ref: FloatArray) -> FloatArray:
+        """T_target (N) for the current wire lengths and references (allocates; not hot)."""
+        return self.p.t_const + self.p.k_stiff * np.maximum(0.0, self.w - l_ref)
+
+    def yield_to(self, tendon_length: FloatArray, dn_max: float) -> None:
+        """Back-drive: the wire pays out so the elastic element never exceeds f_max."""
+        np.subtract(tendon_length, dn_max, out=self._tmp)
+        np.maximum(self.w, self._tmp, out=self.w)
+
+    def step(self, f: FloatArray, l_ref: FloatArray, h: float) -> None:
+        """Advance the motors by ``h`` seconds given the measured tension ``f`` (N)."""
+        # Hot path: in-place ufuncs only (np.minimum/np.maximum instead of np.clip, which has
+        # several times the call overhead on 20-element arrays).
+        p, tmp, dv = self.p, self._tmp, self._dv
+        mx, mn = np.maximum, np.minimum
+        g = p.tension_gain
+        # v_cmd = G·(f − T_target),  T_target = T_const + K·max(0, w − l_ref)
+        np.subtract(self.w, l_ref, out=tmp)
+        mx(tmp, 0.0, out=tmp)
+        tmp *= -g * p.k_stiff
+        np.multiply(f, g, out=dv)
+        tmp += dv
+        tmp -= g * p.t_const
+        mn(tmp, p.v_max, out=tmp)
+        mx(tmp, -p.v_max, out=tmp)
+        # first-order speed response (tau_v) with bounded acceleration (a_max)
+        np.subtract(tmp, self.v, out=dv)
+        dv *= h / p.tau_v
+        lim = p.a_max * h
+        mn(dv, lim, out=dv)
+        mx(dv, -lim, out=dv)
+        self.v += dv
+        np.multiply(self.v, h, out=tmp)
+        self.w += tmp
+
+    def enforce_travel(self) -> None:
+        """Clamp wire lengths to the wire travel [w_min, w_max] and stop motors at the ends.
+
+        Called once per control tick rather than per substep: the overshoot is at most
+        v_max times one tick (0.24 mm at the defaults), far below the travel range.
+        """
+        over = self.w > self.w_max
+        under = self.w < self.w_min
+        if over.any() or under.any():
+            np.minimum(self.w, self.w_max, out=self.w)
+            np.maximum(self.w, self.w_min, out=self.w)
+            self.v[over & (self.v > 0)] = 0.0
+            self.v[under & (self.v < 0)] = 0.0
