@@ -13,8 +13,10 @@ from importlib.metadata import version
 
 # name -> (module, one-line help). Order is the order shown by --help.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("musclenet.nodes.demo", "run the demo: plant, both limbs, posture, recorder; writes runs/<id>/"),
     "plant": ("musclenet.plant.node", "serve a robot driver (MuJoCo sim, mock, or yours) on Zenoh"),
     "limb": ("musclenet.nodes.limb", "one limb's stretch reflex (one process per limb)"),
+    "posture": ("musclenet.nodes.posture", "base references from postures, with 5 Hz joint-angle feedback"),
     "scenario": ("musclenet.nodes.scenario", "play a scenario file into the network and trace the run"),
     "launch": ("musclenet.nodes.launch", "run the processes of a TOML launch file"),
     "router": ("musclenet.nodes.router", "a Zenoh router (no zenohd needed) until Ctrl-C"),

@@ -55,7 +55,7 @@ class Inbox:
     def __init__(self, key_expr: str) -> None:
         self._queue: queue.SimpleQueue[Received] = queue.SimpleQueue()
         self.key_expr = key_expr
-        self._sub: zenoh.Subscriber | None = None
+        self._subs: list[zenoh.Subscriber] = []
 
     def on_sample(self, sample: zenoh.Sample) -> None:
         self._queue.put(Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
@@ -83,9 +83,9 @@ class Inbox:
                 return out
 
     def undeclare(self) -> None:
-        if self._sub is not None:
-            self._sub.undeclare()
-            self._sub = None
+        for sub in self._subs:
+            sub.undeclare()
+        self._subs = []
 
 
 class StopFlag:
@@ -133,6 +133,7 @@ class NodeRuntime:
         self._token: zenoh.LivelinessToken | None = None
         self._queryable: zenoh.Queryable | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._inboxes: list[Inbox] = []
 
     # -- lifecycle --------------------------------------------------------------------------
     def __enter__(self) -> NodeRuntime:
@@ -164,6 +165,8 @@ class NodeRuntime:
         try:
             if self._token is not None:
                 self._token.undeclare()
+            for box in self._inboxes:  # before close: late samples would be logged as errors
+                box.undeclare()
             for pub in self._publishers.values():
                 pub.undeclare()
         finally:
@@ -191,18 +194,20 @@ class NodeRuntime:
     def publish(self, key_expr: str, msg: Message, realtime: bool = False) -> None:
         self.publisher(key_expr, realtime).put(encode(msg))
 
-    def inbox(self, key_expr: str) -> Inbox:
-        """Subscribe to ``key_expr``; samples queue in the returned Inbox."""
-        assert self.session is not None
-        box = Inbox(key_expr)
-        box._sub = self.session.declare_subscriber(key_expr, box.on_sample)
+    def inbox(self, *key_exprs: str) -> Inbox:
+        """Subscribe to each key expression; all their samples queue in one Inbox, in order."""
+        assert self.session is not None and key_exprs
+        box = Inbox(",".join(key_exprs))
+        box._subs = [self.session.declare_subscriber(k, box.on_sample) for k in key_exprs]
+        self._inboxes.append(box)
         return box
 
     def liveliness_inbox(self, key_expr: str, history: bool = False) -> Inbox:
         """Subscribe to liveliness tokens under ``key_expr`` (payload b"PUT" / b"DELETE")."""
         assert self.session is not None
         box = Inbox(key_expr)
-        box._sub = self.session.liveliness().declare_subscriber(key_expr, box.on_token, history=history)
+        box._subs = [self.session.liveliness().declare_subscriber(key_expr, box.on_token, history=history)]
+        self._inboxes.append(box)
         return box
 
     def _answer_info(self, query: zenoh.Query) -> None:

@@ -106,7 +106,8 @@ def play(rt: NodeRuntime, scenario: Scenario, out: Path, wait_timeout: float) ->
     by_limb = {name: lt.arrays("x") for name, lt in trace.limbs.items()}
     by_limb = {name: {k.partition("/")[2]: v for k, v in arr.items()} for name, arr in by_limb.items()}
     first = min((d.t_apply for d in scenario.disturbances), default=None)
-    summary = summarize(by_limb, {"reflexes": trace.reflexes}, plant, first)
+    stop = scenario.duration if scenario.duration > 0 else None
+    summary = summarize(by_limb, {"reflexes": trace.reflexes}, plant, first, stop)
     (out / "summary.json").write_text(json.dumps({"scenario": scenario.name, "limbs": summary}, indent=1))
     c_prime = next(iter(base_params.values())).c_prime if base_params else 15.0
     print(format_summary(summary, c_prime), flush=True)

@@ -9,16 +9,22 @@ from musclenet.protocol.messages import PlantInfo
 
 
 def summarize(by_limb: dict[str, dict[str, np.ndarray]], events: dict, plant: PlantInfo | None,
-              t_first_disturbance: float | None) -> dict[str, Any]:
+              t_first_disturbance: float | None, t_stop: float | None = None) -> dict[str, Any]:
     """Reflexes per muscle, peak Δf per muscle, and joint drift per limb.
 
-    Drift is the joint angle at the end of the run minus the angle just before the first
-    disturbance (averaged over the 50 ms before it, since potentiometers are noisy).
+    Only frames with t < ``t_stop`` count (so the numbers do not depend on how many extra
+    frames arrived before the run was stopped). Drift is the joint angle over the last 50 ms
+    minus the angle over the 50 ms before the first disturbance (potentiometers are noisy).
     """
     out: dict[str, Any] = {}
     for limb, arr in sorted(by_limb.items()):
         if arr.get("t") is None or arr["t"].size == 0:
             continue
+        if t_stop is not None:
+            keep = arr["t"] < t_stop - 1e-9
+            arr = {k: (v[keep] if k in ("t", "seq", "tension", "joint_angle") else v) for k, v in arr.items()}
+            if arr["t"].size == 0:
+                continue
         info = plant.limb(limb) if plant is not None else None
         numbers = list(info.muscle_numbers) if info else list(range(1, arr["tension"].shape[1] + 1))
         names = list(info.muscle_names) if info else [f"m{n}" for n in numbers]
@@ -28,7 +34,7 @@ def summarize(by_limb: dict[str, dict[str, np.ndarray]], events: dict, plant: Pl
         df = np.diff(tension, axis=0)[consecutive] if len(t) > 1 else np.zeros((0, len(numbers)))
         counts = {n: 0 for n in numbers}
         for r in events.get("reflexes", []):
-            if r["limb"] == limb and r["muscle"] in counts:
+            if r["limb"] == limb and r["muscle"] in counts and (t_stop is None or r["t"] < t_stop - 1e-9):
                 counts[r["muscle"]] += 1
         t0 = t_first_disturbance if t_first_disturbance is not None else t[0]
         before = (t < t0) & (t >= t0 - 0.05)

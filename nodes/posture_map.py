@@ -1,0 +1,42 @@
+"""h(θ): joint posture -> base reference muscle lengths, from the model's own geometry.
+
+For posture θ the muscle path length L(θ) comes from the MJCF (tendon kinematics). The muscle
+should hold θ with tensions f that balance gravity around a chosen pretension; the elastic
+element then stretches by Δn(f) (its law f = f0 (e^{kΔn} − 1)), so the motor's wire length is
+w = L(θ) − Δn(f), and the stiffness law f = T_const + K (w − l_ref) gives the reference
+l_ref = w − (f − T_const) / K. This is the same chain the simulated plant uses to settle its
+initial posture, so h(θ_initial) reproduces the plant's initial references.
+
+A real robot would replace this with a data-fitted map (Kawaharazuka et al., "online
+learning of joint-muscle mapping"); anything with ``lengths(limb, q, pretension)`` will do.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class MuscleLengthMap(Protocol):
+    """What the posture node needs from h."""
+
+    def lengths(self, limb: str, q: FloatArray, pretension: float | None) -> FloatArray:
+        """Base reference lengths (m) that hold ``limb`` at posture ``q`` (rad)."""
+        ...
+
+
+class ModelMuscleMap:
+    """h(θ) from the simulated robot's MJCF and its elastic/motor laws (see module doc)."""
+
+    def __init__(self, options: Mapping[str, str] | None = None) -> None:
+        from musclenet.plant.mujoco_driver import MujocoDriver  # the model, not a simulation
+
+        self._model = MujocoDriver.from_options(dict(options or {}))
+
+    def lengths(self, limb: str, q: FloatArray, pretension: float | None = None) -> FloatArray:
+        q = np.asarray(q, dtype=np.float64)
+        return self._model.initial_references(limb, q, pretension)
