@@ -24,7 +24,7 @@ PARAMS: dict[str, dict[str, float | None]] = {
     "release": {},
 }
 FOREARM_RADIUS = 0.03  # m, must match the forearm capsule in the MJCF
-BAG_HALF_HEIGHT = 0.04  # m, must match the bag box in the MJCF
+BAG_TOP_HALF = 0.01  # m, half thickness of the bag top plate in the MJCF
 BAR_RADIUS = 0.02  # m, dumbbell capsule radius
 SUPPORT_HALF_HEIGHT = 0.02  # m
 
@@ -80,6 +80,7 @@ class Disturbances:
         self.bar_mass0 = float(m.body_mass[self.bar_body])
         self.bar_inertia0 = m.body_inertia[self.bar_body].copy()
         self.support_park = d.mocap_pos[self.support_mocap].copy()
+        self._contacts(False)
         self.bar_site = {
             "left": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "bar_grip_left"),
             "right": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "bar_grip_right"),
@@ -142,9 +143,16 @@ class Disturbances:
         self.m.body_inertia[self.bag_body] = self.bag_inertia0 * scale
         self.d.eq_active[self.bag_park_eq] = 0
         q = self.d.qpos[self.bag_qadr:self.bag_qadr + 7]
-        q[:3] = world + np.array([0.0, 0.0, FOREARM_RADIUS + height + BAG_HALF_HEIGHT])
+        q[:3] = world + np.array([0.0, 0.0, FOREARM_RADIUS + height + BAG_TOP_HALF])
         q[3:] = (1.0, 0.0, 0.0, 0.0)
         self.d.qvel[self.bag_vadr:self.bag_vadr + 6] = 0.0
+        self._contacts(True)
+
+    def _contacts(self, on: bool) -> None:
+        """Contacts exist only for the bag and the bar: off while both are parked (speed)."""
+        bit = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        flags = int(self.m.opt.disableflags)
+        self.m.opt.disableflags = (flags & ~bit) if on else (flags | bit)
 
     def _dumbbell(self, limb: str, p: dict[str, float | None]) -> None:
         mass = float(p["mass"])
@@ -172,6 +180,7 @@ class Disturbances:
         )
         for eq in self.grasp_eq.values():
             self.d.eq_active[eq] = 1
+        self._contacts(True)
 
     def _fix_upper_arm(self, limb: str, p: dict[str, float | None]) -> None:
         prefix = self._prefix(limb)
@@ -204,6 +213,7 @@ class Disturbances:
         for eq in self.grasp_eq.values():
             d.eq_active[eq] = 0
         d.mocap_pos[self.support_mocap] = self.support_park
+        self._contacts(False)
 
     # ---- per substep --------------------------------------------------------------------
     def step_forces(self) -> None:

@@ -301,7 +301,13 @@ def generate() -> str:
     <!-- Disturbance bodies, parked out of the way until a disturbance request uses them. -->
     <body name="drop_bag" pos="{_fmt(DROP_PARK)}">
       <freejoint name="drop_bag_free"/>
-      <geom name="drop_bag_geom" type="box" size="0.09 0.06 0.04" mass="3.6"
+      <!-- A bag that drapes over the forearm: a top and two hanging sides (COM below the
+           contact, so it rests on a round forearm instead of tipping off). -->
+      <inertial pos="0 0 -0.03" mass="3.6" diaginertia="0.012 0.010 0.012"/>
+      <geom name="drop_bag_top" type="box" size="0.08 0.06 0.01" rgba="0.5 0.35 0.2 1"/>
+      <geom name="drop_bag_side1" type="box" pos="0 0.05 -0.06" size="0.08 0.01 0.05"
+            rgba="0.5 0.35 0.2 1"/>
+      <geom name="drop_bag_side2" type="box" pos="0 -0.05 -0.06" size="0.08 0.01 0.05"
             rgba="0.5 0.35 0.2 1"/>
     </body>
     <body name="dumbbell" pos="{_fmt(BAR_PARK)}">
@@ -317,14 +323,18 @@ def generate() -> str:
   </worldbody>
 
   <contact>
-    <!-- The bag: soft, overdamped contact (no bounce); only with forearms and hands. -->
-    <pair geom1="drop_bag_geom" geom2="left_forearm_geom" solref="0.03 1.5"
+    <!-- The bag: soft, overdamped contact (no bounce); only with the forearms. -->
+    <pair geom1="drop_bag_top" geom2="left_forearm_geom" solref="0.03 1.5"
           solimp="0.9 0.95 0.01" friction="1 1 0.005 0.0001 0.0001" condim="3"/>
-    <pair geom1="drop_bag_geom" geom2="right_forearm_geom" solref="0.03 1.5"
+    <pair geom1="drop_bag_top" geom2="right_forearm_geom" solref="0.03 1.5"
           solimp="0.9 0.95 0.01" friction="1 1 0.005 0.0001 0.0001" condim="3"/>
-    <pair geom1="drop_bag_geom" geom2="left_hand_geom" solref="0.03 1.5"
+    <pair geom1="drop_bag_side1" geom2="left_forearm_geom" solref="0.03 1.5"
           solimp="0.9 0.95 0.01" friction="1 1 0.005 0.0001 0.0001" condim="3"/>
-    <pair geom1="drop_bag_geom" geom2="right_hand_geom" solref="0.03 1.5"
+    <pair geom1="drop_bag_side1" geom2="right_forearm_geom" solref="0.03 1.5"
+          solimp="0.9 0.95 0.01" friction="1 1 0.005 0.0001 0.0001" condim="3"/>
+    <pair geom1="drop_bag_side2" geom2="left_forearm_geom" solref="0.03 1.5"
+          solimp="0.9 0.95 0.01" friction="1 1 0.005 0.0001 0.0001" condim="3"/>
+    <pair geom1="drop_bag_side2" geom2="right_forearm_geom" solref="0.03 1.5"
           solimp="0.9 0.95 0.01" friction="1 1 0.005 0.0001 0.0001" condim="3"/>
     <pair geom1="dumbbell_geom" geom2="bar_support_geom" solref="0.01 1"
           friction="1 1 0.005 0.0001 0.0001" condim="3"/>
