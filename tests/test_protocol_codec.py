@@ -507,3 +507,17 @@ def test_unpack_returns_the_raw_map() -> None:
 
 def test_max_message_bytes_is_one_mebibyte() -> None:
     assert codec.MAX_MESSAGE_BYTES == 1 << 20
+
+
+def test_protocol_doc_hex_dump_matches_the_fixture() -> None:
+    """docs/protocol.md §12 shows the SensorFrame fixture; keep the two in step."""
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "protocol.md").read_text(encoding="utf-8")
+    section = doc.split("## 12.", 1)[1].split("## 13.", 1)[0]
+    dumped = bytearray()
+    for line in section.splitlines():
+        line = line.strip()
+        if len(line) > 10 and line[8] == ":" and all(c in "0123456789abcdef" for c in line[:8]):
+            assert int(line[:8], 16) == len(dumped)
+            dumped += bytes.fromhex(line[10:10 + 3 * 16].strip())
+    assert bytes(dumped) == GEN.fixture_path("SensorFrame").read_bytes()
+    assert f"({len(dumped)} bytes)" in section
