@@ -44,6 +44,7 @@ class MujocoConfig:
 
     physics_hz: float = 1000.0
     control_hz: float = 500.0
+    motor_hz: float = 500.0  # rate of the motor driver's tension/speed loop (<= physics_hz)
     seed: int = 0
     # sensors
     tension_noise: float = 0.5  # N, load-cell noise std
@@ -75,6 +76,8 @@ class MujocoConfig:
     def __post_init__(self) -> None:
         if self.physics_hz <= 0 or self.control_hz <= 0 or self.physics_hz < self.control_hz:
             raise ValueError("need physics_hz >= control_hz > 0")
+        if not 0 < self.motor_hz <= self.physics_hz:
+            raise ValueError("need 0 < motor_hz <= physics_hz")
         for limb, q in self.initial_posture.items():
             if limb not in LIMBS or len(q) != len(DOFS):
                 raise ValueError(f"initial_posture[{limb!r}] must be 5 angles of a known limb")
@@ -328,6 +331,9 @@ class MujocoDriver(Driver):
         self._dn = np.zeros(self.n)
         self._rng = np.random.default_rng(self.cfg.seed)
         self._h = float(self.m.opt.timestep)
+        self._motor_every = max(1, int(round(self.cfg.physics_hz / self.cfg.motor_hz)))
+        self._motor_h = self._motor_every * self._h
+        self._substep = 0
         self._debt = 0.0
         self.dist = Disturbances(self.m, self.d, LIMBS)
 
@@ -368,7 +374,8 @@ class MujocoDriver(Driver):
     def _integrate(self, nsteps: int) -> None:
         m, d, el, mot = self.m, self.d, self.elastic, self.motors
         assert d is not None
-        n, h, dn, f, l_ref = self.n, self._h, self._dn, self.f, self.l_ref
+        n, dn, f, l_ref = self.n, self._dn, self.f, self.l_ref
+        every, hm = self._motor_every, self._motor_h
         k, f0, dn_max = el.k, el.f0, el.dn_max
         ten = d.ten_length[:n] if self._contiguous else None
         ctrl = d.ctrl
@@ -391,7 +398,9 @@ class MujocoDriver(Driver):
             if dist.impacts:
                 dist.step_forces()
             step2(m, d)
-            mot.step(f, l_ref, h)
+            self._substep += 1
+            if self._substep % every == 0:
+                mot.step(f, l_ref, hm)
         mot.enforce_travel()
 
     def _need_active(self) -> None:
