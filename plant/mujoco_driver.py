@@ -223,6 +223,8 @@ class MujocoDriver(Driver):
                 max_tension=self.cfg.max_tension,
                 inhibition=self.table.inhibition_indices(),
                 antagonists=self.table.antagonist_indices(),
+                spring_k=self.elastic.k,
+                spring_f0=self.elastic.f0,
             ))
         return RobotDescription(
             robot="musashi_arms_sim",
