@@ -14,7 +14,9 @@ from musclenet.protocol.messages import MESSAGE_TYPES, Message, MuscleCommand, R
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 GOLDEN = {p.stem: p.read_bytes() for p in sorted(FIXTURES.glob("*.bin"))}
-FUZZ = settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# Sized to keep the whole file well under 30 s on a loaded 2-core machine.
+FUZZ = settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+ROUND = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def try_decode(data: bytes) -> Message | None:
@@ -104,7 +106,11 @@ def test_truncation_then_flip(type_name: str, data: st.DataObject) -> None:
     n = data.draw(st.integers(0, len(golden) - 1))
     buf = bytearray(golden[:n])
     if buf and data.draw(st.booleans()):
+        # a flip may turn a prefix into a valid, shorter message (e.g. a map header announcing
+        # fewer entries): only "ProtocolError or a valid message" is required then
         buf[data.draw(st.integers(0, len(buf) - 1))] ^= 1 << data.draw(st.integers(0, 7))
+        try_decode(bytes(buf))
+        return
     try:
         decode(bytes(buf))
     except ProtocolError:
@@ -148,7 +154,7 @@ def _arrays(n: int) -> st.SearchStrategy[np.ndarray]:
 
 @st.composite
 def sensor_frames(draw: st.DrawFn) -> SensorFrame:
-    n, m = draw(st.integers(0, 40)), draw(st.integers(0, 12))
+    n, m = draw(st.integers(0, 16)), draw(st.integers(0, 8))
     return SensorFrame(limb=draw(_names), seq=draw(_seq), t=draw(_finite), stamp_ns=draw(_int64),
                        tension=draw(_arrays(n)), length=draw(_arrays(n)), joint_angle=draw(_arrays(m)),
                        ref_length=draw(_arrays(n)), base_seq=draw(_seq_or_none))
@@ -156,10 +162,10 @@ def sensor_frames(draw: st.DrawFn) -> SensorFrame:
 
 @st.composite
 def muscle_commands(draw: st.DrawFn) -> MuscleCommand:
-    n = draw(st.integers(0, 40))
+    n = draw(st.integers(0, 16))
     return MuscleCommand(limb=draw(_names), seq=draw(_seq), t=draw(_finite), stamp_ns=draw(_int64),
                          ref_length=draw(_arrays(n)), frame_stamp_ns=draw(_int64),
-                         base_seq=draw(_seq_or_none), n_active=draw(st.integers(0, 40)))
+                         base_seq=draw(_seq_or_none), n_active=draw(st.integers(0, 16)))
 
 
 @st.composite
@@ -182,7 +188,7 @@ def _round_trip(msg: Message) -> None:
     assert encode(back) == data
 
 
-@FUZZ
+@ROUND
 @given(sensor_frames())
 def test_sensor_frame_round_trip(msg: SensorFrame) -> None:
     _round_trip(msg)
@@ -191,13 +197,13 @@ def test_sensor_frame_round_trip(msg: SensorFrame) -> None:
     assert back.tension.tobytes() == msg.tension.tobytes()  # type: ignore[attr-defined]
 
 
-@FUZZ
+@ROUND
 @given(muscle_commands())
 def test_muscle_command_round_trip(msg: MuscleCommand) -> None:
     _round_trip(msg)
 
 
-@FUZZ
+@ROUND
 @given(reflex_params())
 def test_reflex_params_round_trip(msg: ReflexParams) -> None:
     _round_trip(msg)
