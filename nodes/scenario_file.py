@@ -25,11 +25,13 @@ limb = "left_arm"
 enabled = true
 dl_stretch = 0.010
 ```
+The same structure as JSON (``.json``) is accepted too; generated scenarios use it.
 Every entry names its sim time, so a lockstep run is the same every time: the scenario node
 sends everything before the plant's first tick.
 """
 from __future__ import annotations
 
+import json
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -80,13 +82,19 @@ class Scenario:
                {d.limb for d in self.disturbances if d.limb}
 
     @classmethod
-    def from_file(cls, path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+    def from_file(cls, path: str | Path) -> Scenario:
+        """Read a TOML scenario (or the same structure as ``.json``, as generated files are)."""
         path = Path(path)
         try:
-            with path.open("rb") as fh:
-                data = tomllib.load(fh)
-        except (OSError, tomllib.TOMLDecodeError) as exc:
+            if path.suffix == ".json":
+                data = json.loads(path.read_text())
+            else:
+                with path.open("rb") as fh:
+                    data = tomllib.load(fh)
+        except (OSError, tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
             raise ScenarioError(f"{path}: {exc}") from exc
+        if not isinstance(data, dict):
+            raise ScenarioError(f"{path}: a scenario is a table/object at the top level")
         return cls.from_dict(data, str(path))
 
     @classmethod
