@@ -1,8 +1,8 @@
 """`musclenet router`: a Zenoh router in a Python session (no zenohd is installable here).
 
-It listens on the given endpoints (default tcp/127.0.0.1:7447) with multicast scouting off,
-optionally connects to other routers, and runs until SIGINT or SIGTERM, then closes the
-session and exits 0. A ``--zenoh-config`` file (TLS, ACL, auth) is applied first; the flags
+It listens on the given endpoints (else the config file's ``listen/endpoints``, else
+tcp/127.0.0.1:7447), optionally connects to other routers, and runs until SIGINT or SIGTERM,
+then closes the session and exits 0. A ``--zenoh-config`` file (TLS, ACL, auth) is applied first; the flags
 override it.
 """
 from __future__ import annotations
@@ -15,9 +15,15 @@ from types import FrameType
 
 import zenoh
 
-from musclenet.protocol.session import add_network_arguments, network_options, open_session
+from musclenet.protocol.session import DEFAULT_LISTEN as _DEFAULTS
+from musclenet.protocol.session import (
+    add_network_arguments,
+    listen_endpoints,
+    network_options,
+    open_session,
+)
 
-DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+DEFAULT_LISTEN = _DEFAULTS["router"][0]  # used when neither --listen nor the config file say
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,8 +38,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"musclenet router: error: --mode must be router, not {args.mode!r}",
               file=sys.stderr)
         return 2
-    if not args.listen:
-        args.listen = [DEFAULT_LISTEN]
     stop = threading.Event()
     received: list[str] = []
 
@@ -43,15 +47,17 @@ def run(args: argparse.Namespace) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
+        opts = network_options(args)
         try:
-            session = open_session(network_options(args))
+            listen = ", ".join(listen_endpoints(opts))
+            session = open_session(opts)
         except (zenoh.ZError, FileNotFoundError, ValueError) as e:
             print(f"musclenet router: error: cannot open a router on "
-                  f"{', '.join(args.listen)}: {e}", file=sys.stderr)
+                  f"{', '.join(args.listen) or 'its configured endpoints'}: {e}", file=sys.stderr)
             return 1
         try:
             connect = f", connecting to {', '.join(args.connect)}" if args.connect else ""
-            print(f"router listening on {', '.join(args.listen)}{connect} "
+            print(f"router listening on {listen}{connect} "
                   f"(zid {session.zid()})", flush=True)
             while not stop.wait(0.5):
                 pass

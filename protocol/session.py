@@ -16,6 +16,9 @@ import zenoh
 from musclenet.protocol.keys import DEFAULT_ROBOT, DEFAULT_ROOT, validate_name
 
 MODES = ("peer", "client", "router")
+#: Where a node listens when neither a flag nor its config file says: loopback only, so no
+#: node opens a port on the network unless told to (Zenoh's own default is every interface).
+DEFAULT_LISTEN = {"peer": ("tcp/127.0.0.1:0",), "client": (), "router": ("tcp/127.0.0.1:7447",)}
 
 
 @dataclass(frozen=True)
@@ -53,12 +56,16 @@ def add_network_arguments(parser: argparse.ArgumentParser) -> None:
                    help=f"first key segment (default: {DEFAULT_ROOT})")
     g.add_argument("--robot", default=DEFAULT_ROBOT,
                    help=f"robot name, second key segment (default: {DEFAULT_ROBOT})")
+    g.add_argument("--lease-ms", type=int, default=None, metavar="MS",
+                   help="Zenoh lease: a frozen or unreachable peer counts as gone after it "
+                        "(default: the config file's, else Zenoh's 10000)")
 
 
 def network_options(args: argparse.Namespace) -> NetworkOptions:
     """Build ``NetworkOptions`` from parsed ``add_network_arguments`` flags."""
     return NetworkOptions(mode=args.mode, listen=tuple(args.listen), connect=tuple(args.connect),
-                          config_file=args.zenoh_config, root=args.root, robot=args.robot)
+                          config_file=args.zenoh_config, root=args.root, robot=args.robot,
+                          lease_ms=getattr(args, "lease_ms", None))
 
 
 def make_config(opts: NetworkOptions) -> zenoh.Config:
@@ -73,6 +80,9 @@ def make_config(opts: NetworkOptions) -> zenoh.Config:
     config.insert_json5("mode", json.dumps(opts.mode))
     if opts.listen:
         config.insert_json5("listen/endpoints", json.dumps(list(opts.listen)))
+    elif not isinstance(json.loads(config.get_json("listen/endpoints")), list):
+        # neither the flags nor the file chose: loopback, not Zenoh's "every interface"
+        config.insert_json5("listen/endpoints", json.dumps(list(DEFAULT_LISTEN[opts.mode])))
     if opts.connect:
         config.insert_json5("connect/endpoints", json.dumps(list(opts.connect)))
     if opts.lease_ms is not None:
@@ -80,6 +90,11 @@ def make_config(opts: NetworkOptions) -> zenoh.Config:
     for key, value in opts.extra_json5.items():
         config.insert_json5(key, value)
     return config
+
+
+def listen_endpoints(opts: NetworkOptions) -> list[str]:
+    """The endpoints a session opened with ``opts`` listens on (flags, file, or default)."""
+    return list(json.loads(make_config(opts).get_json("listen/endpoints")))
 
 
 def open_session(opts: NetworkOptions) -> zenoh.Session:
