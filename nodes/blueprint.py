@@ -11,12 +11,9 @@ from dataclasses import dataclass
 
 import rerun.blueprint as rrb
 
-from musclenet.nodes.rerun_log import joint_part, muscle_part
+from musclenet.nodes.rerun_log import figure_joints, figure_muscles
 from musclenet.protocol.messages import LimbInfo, PlantInfo
 
-#: The figures' muscles (biceps #9, brachialis #10) and joint (elbow pitch).
-FIGURE_MUSCLES = (9, 10)
-FIGURE_JOINT = "E_p"
 DEFAULT_LIMBS = ("left_arm", "right_arm")
 
 
@@ -30,19 +27,11 @@ class LimbPanels:
 
 
 def limb_panels(name: str, info: LimbInfo | None) -> LimbPanels:
-    """Find E-p and muscles #9/#10 of a limb; without PlantInfo guess the usual names."""
-    if info is None:
-        return LimbPanels(name, FIGURE_JOINT, tuple(f"m{n}" for n in FIGURE_MUSCLES))
-    elbow = FIGURE_JOINT
-    for i, j in enumerate(info.joint_names):
-        if j.replace("-", "_").lower().endswith(FIGURE_JOINT.lower()):
-            elbow = joint_part(info, i)
-            break
-    muscles = tuple(muscle_part(info, info.muscle_numbers.index(n))
-                    for n in FIGURE_MUSCLES if n in info.muscle_numbers)
-    if not muscles:  # another numbering (e.g. the right arm as #11-#20): same positions
-        muscles = tuple(muscle_part(info, n - 1) for n in FIGURE_MUSCLES if n - 1 < info.n_muscles)
-    return LimbPanels(name, elbow, muscles)
+    """The sub-entities the logger extracts for E-p and muscles #9/#10 (rerun_log.figure_*)."""
+    n_muscles = info.n_muscles if info is not None else 10
+    n_joints = info.n_joints if info is not None else 5
+    joints = list(figure_joints(info, n_joints).values())
+    return LimbPanels(name, joints[0] if joints else "", tuple(figure_muscles(info, n_muscles).values()))
 
 
 def panels_for(info: PlantInfo | None) -> list[LimbPanels]:
@@ -60,7 +49,8 @@ def limb_column(robot: str, p: LimbPanels) -> rrb.Vertical:
     numbers = "/".join(f"#{m.lstrip('m')}" for m in p.muscles)
     return rrb.Vertical(
         rrb.TimeSeriesView(name=f"{p.limb}: E-p angle (rad)", origin=base,
-                           contents=[f"{base}/sensors/joint_angle/{p.elbow}"]),
+                           contents=[f"{base}/sensors/joint_angle/{p.elbow}" if p.elbow
+                                     else f"{base}/sensors/joint_angle"]),
         rrb.TimeSeriesView(name=f"{p.limb}: {numbers} length l vs l_ref (m)", origin=base, contents=lengths),
         rrb.TimeSeriesView(name=f"{p.limb}: Δf vs C′ (N)", origin=base,
                            contents=[f"{base}/sensors/delta_f", f"{base}/params/c_prime",

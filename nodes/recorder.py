@@ -149,14 +149,21 @@ class Recorder:
         self.sub = session.declare_subscriber(keys.everything(self.root, self.robot), FifoChannel(args.fifo))
         self.alive = session.liveliness().declare_subscriber(
             f"{self.root}/{self.robot}/{keys.ALIVE}/**", FifoChannel(10_000), history=True)
-        self.status_pub = session.declare_publisher(keys.key(self.root, self.robot, NODE, keys.STATUS),
-                                                    encoding=zenoh.Encoding("application/msgpack"))
+        # Never to our own subscriber: a put into our own full FIFO would block the thread that
+        # empties it (deadlock). Our status is fed to the logger directly instead.
+        self.status_key = keys.key(self.root, self.robot, NODE, keys.STATUS)
+        self.status_pub = session.declare_publisher(self.status_key,
+                                                    encoding=zenoh.Encoding("application/msgpack"),
+                                                    congestion_control=zenoh.CongestionControl.DROP,
+                                                    allowed_destination=zenoh.Locality.REMOTE)
         self.token = session.liveliness().declare_token(
             keys.liveliness_key(self.root, self.robot, NODE, NODE))
         self.fetcher = _InfoFetcher(session, self.root, self.robot, self.stop)
         self.samples = 0
         self.max_batch = 0
         self.t_start = time.monotonic()
+        self.first_sample: float | None = None
+        self.last_sample: float | None = None
 
     # ------------------------------------------------------------------ callbacks
     def _on_malformed(self, s: StreamStats, exc: ProtocolError) -> None:
@@ -214,7 +221,9 @@ class Recorder:
         counters["pending_rows"] = float(self.logger.pending_rows())
         counters["max_batch"] = float(self.max_batch)
         msg = NodeStatus(node=NODE, stamp_ns=time.time_ns(), t=self.logger.now_t, counters=counters)
-        self.status_pub.put(codec.encode(msg))
+        payload = codec.encode(msg)
+        self.status_pub.put(payload)
+        self.logger.ingest(self.status_key, payload)
 
     def drain_batch(self, limit: int) -> int:
         """Take up to ``limit`` samples from the FIFO into the logger; return how many."""
@@ -227,20 +236,41 @@ class Recorder:
                 break
             ingest(str(s.key_expr), s.payload.to_bytes())
             n += 1
+        if n:
+            now = time.monotonic()
+            if self.first_sample is None:
+                self.first_sample = now
+            self.last_sample = now
         self.samples += n
         self.max_batch = max(self.max_batch, n)
         return n
 
     # ------------------------------------------------------------------ the loop
     def wait_for_info(self) -> None:
-        """Give the plant ``--info-wait`` seconds to describe itself before recording starts."""
+        """Give the plant ``--info-wait`` seconds to describe itself before logging starts.
+
+        Samples are taken off the Zenoh FIFO meanwhile and held in a list: a full FIFO would
+        block the link (head-of-line), and with it the very query reply we wait for.
+        """
+        held: list[tuple[str, bytes]] = []
         deadline = time.monotonic() + self.args.info_wait
         while not self.stop.is_set() and time.monotonic() < deadline and self.logger.plant_info is None:
             self.poll_side_inputs()
-            time.sleep(0.02)
+            while (s := self.sub.try_recv()) is not None:
+                held.append((str(s.key_expr), s.payload.to_bytes()))
+            time.sleep(0.002)
         if self.logger.plant_info is None:
             self._note(f"no PlantInfo after {self.args.info_wait:g} s: muscles named by index until it "
                        "answers (still asking)", "WARN")
+        if held:
+            now = time.monotonic()
+            self.first_sample = self.first_sample or now
+            self.last_sample = now
+            self.samples += len(held)
+        for i, (key, payload) in enumerate(held):
+            self.logger.ingest(key, payload)
+            if i % self.args.flush_every == self.args.flush_every - 1:
+                self.logger.flush(self.rec)
 
     def loop(self) -> None:
         """Record until stopped or ``--duration`` ran out."""
@@ -291,9 +321,12 @@ class Recorder:
         """The JSON report: totals, per-stream counters, and the run's throughput."""
         wall = time.monotonic() - self.t_start
         body = self.logger.stats.as_dict()
+        busy = (self.last_sample - self.first_sample) if self.first_sample and self.last_sample else 0.0
         body.update({"recording": str(out), "recording_id": recording_id, "wall_s": round(wall, 3),
                      "samples": self.samples,
                      "samples_per_s": round(self.samples / wall, 1) if wall > 0 else 0.0,
+                     "first_to_last_sample_s": round(busy, 3),
+                     "samples_per_s_first_to_last": round(self.samples / busy, 1) if busy > 0 else 0.0,
                      "max_batch": self.max_batch, "plant_info": self.logger.plant_info is not None,
                      "view_3d": self.view is not None})
         stats_path.parent.mkdir(parents=True, exist_ok=True)

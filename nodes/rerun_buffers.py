@@ -32,14 +32,14 @@ def time_columns(times: list[float], ticks: list[int]) -> list[rr.TimeColumn]:
 class ScalarBuffer:
     """Rows of scalars for one entity (one series per column).
 
-    With ``split`` set (one sub-entity name per column), column i is sent to
-    ``{path}/{split[i]}`` instead, so each muscle or joint is its own entity that a
-    blueprint can pick. Rows of a different width than the previous ones start a new
-    segment, so a limb whose muscle count changes never corrupts a batch.
+    ``extract`` maps a column index to a sub-entity name: that column is also sent alone to
+    ``{path}/{name}``, so a blueprint can show one muscle or joint (a view picks entities,
+    not series). Rows of a different width than the previous ones start a new segment, so a
+    limb whose muscle count changes never corrupts a batch.
     """
 
     path: str
-    split: list[str] | None = None
+    extract: dict[int, str] = field(default_factory=dict)
     times: list[float] = field(default_factory=list)
     ticks: list[int] = field(default_factory=list)
     rows: list[FloatArray] = field(default_factory=list)
@@ -76,11 +76,10 @@ class ScalarBuffer:
         n = len(self.rows)
         for times, ticks, matrix in self.segments():
             index = time_columns(times, ticks)
-            if self.split is None:
-                rec.send_columns(self.path, indexes=index, columns=rr.Scalars.columns(scalars=matrix))
-            else:
-                for i in range(min(matrix.shape[1], len(self.split))):
-                    rec.send_columns(f"{self.path}/{self.split[i]}", indexes=index,
+            rec.send_columns(self.path, indexes=index, columns=rr.Scalars.columns(scalars=matrix))
+            for i, sub in self.extract.items():
+                if i < matrix.shape[1]:
+                    rec.send_columns(f"{self.path}/{sub}", indexes=index,
                                      columns=rr.Scalars.columns(scalars=matrix[:, i]))
         self.clear()
         return n

@@ -7,12 +7,12 @@ Entity paths mirror the Zenoh keys without the root segment::
     {robot}/{limb}/sensors/tension            one entity, one series per muscle
     {robot}/{limb}/sensors/delta_f            Δf between consecutive frames, per muscle
     {robot}/{limb}/params/c_prime             the threshold C′ (horizontal line, one row per Δf row)
-    {robot}/{limb}/sensors/length/m{n}        measured length of muscle #n
-    {robot}/{limb}/sensors/ref_length/m{n}    reference the plant applied (after its gate)
-    {robot}/{limb}/base/ref_length/m{n}       base reference length (BaseReference)
-    {robot}/{limb}/command/ref_length/m{n}    final reference length (MuscleCommand)
+    {robot}/{limb}/sensors/length             measured muscle lengths, one series per muscle
+    {robot}/{limb}/sensors/ref_length         reference the plant applied (after its gate)
+    {robot}/{limb}/base/ref_length            base reference length (BaseReference)
+    {robot}/{limb}/command/ref_length         final reference length (MuscleCommand)
     {robot}/{limb}/command/n_active           muscles in reflex
-    {robot}/{limb}/sensors/joint_angle/{joint}
+    {robot}/{limb}/sensors/joint_angle        joint angles, one series per joint
     {robot}/{limb}/reflex                     TextLog per ReflexEvent
     {robot}/{limb}/reflex/marker              Δf of each reflex event, as points
     {robot}/{node}/events                     NodeEvent TextLog at its level
@@ -21,7 +21,10 @@ Entity paths mirror the Zenoh keys without the root segment::
     {robot}/alive/{kind}/{name}               liveliness up/down TextLog
     {robot}/arms/...                          3D view (see arm_view.py)
 
-``n`` is the muscle number from PlantInfo (#9 = biceps), or index + 1 until it is known.
+The paper's figure signals are also sent alone, one entity each, so the blueprint can
+show just them: ``.../length/m9`` and ``m10`` (under each of the four length entities; ``n``
+is the muscle number from PlantInfo, #9 = biceps, or index + 1 until it is known) and
+``.../joint_angle/{E-p joint name}``.
 """
 from __future__ import annotations
 
@@ -52,6 +55,9 @@ from musclenet.protocol.messages import (
 )
 
 DEFAULT_C_PRIME = 15.0
+#: The muscles (biceps #9, brachialis #10) and joint (elbow pitch) of the paper's figures.
+FIGURE_MUSCLES = (9, 10)
+FIGURE_JOINT = "E_p"
 _LEVELS = {"debug": "DEBUG", "info": "INFO", "warn": "WARN", "error": "ERROR"}
 _UNSAFE = re.compile(r"[^A-Za-z0-9_\-]+")
 _PALETTE = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (255, 127, 14), (148, 103, 189),
@@ -82,6 +88,25 @@ def joint_part(limb: LimbInfo | None, index: int) -> str:
     if limb is not None and index < limb.n_joints:
         return entity_part(limb.joint_names[index])
     return f"j{index}"
+
+
+def figure_muscles(limb: LimbInfo | None, n: int) -> dict[int, str]:
+    """Column index -> sub-entity of the figure muscles #9/#10 in a limb of ``n`` muscles."""
+    if limb is not None and any(num in limb.muscle_numbers for num in FIGURE_MUSCLES):
+        idx = [limb.muscle_numbers.index(num) for num in FIGURE_MUSCLES if num in limb.muscle_numbers]
+    else:  # unknown limb or another numbering (a right arm as #11-#20): same positions
+        idx = [num - 1 for num in FIGURE_MUSCLES]
+    return {i: muscle_part(limb, i) for i in idx if i < n}
+
+
+def figure_joints(limb: LimbInfo | None, n: int) -> dict[int, str]:
+    """Column index -> sub-entity of the E-p joint (name ending in E_p/E-p; index 3 if unknown)."""
+    if limb is not None:
+        for i, j in enumerate(limb.joint_names):
+            if j.replace("-", "_").lower().endswith(FIGURE_JOINT.lower()) and i < n:
+                return {i: joint_part(limb, i)}
+        return {}
+    return {3: FIGURE_JOINT} if n > 3 else {}
 
 
 @dataclass
@@ -125,6 +150,7 @@ class RecordLogger:
     _limbs: dict[str, _LimbState] = field(default_factory=dict)
     _pending: dict[str, int] = field(default_factory=dict)  # key -> messages buffered, not sent
     _styled: set[str] = field(default_factory=set)
+    _extract: dict[tuple[str, str, int], dict[int, str]] = field(default_factory=dict)
     _spatial: list[_Spatial] = field(default_factory=list)
     _statics: list[tuple[str, Any]] = field(default_factory=list)
 
@@ -213,6 +239,7 @@ class RecordLogger:
     def set_plant_info(self, info: PlantInfo) -> None:
         """Adopt the robot's description: muscle/joint names for entities and series."""
         self.plant_info = info
+        self._extract.clear()
         self._styled.clear()  # re-log series names with the real muscle names
         lines = [f"# {info.robot}", f"control {info.control_hz:g} Hz, physics {info.physics_hz:g} Hz, "
                  f"clock {info.clock}, driver {info.driver or '-'}", ""]
@@ -283,13 +310,22 @@ class RecordLogger:
         if t >= self.now_t:
             self.now_t, self.now_tick = t, seq
 
-    def _scalar(self, path: str, split: list[str] | None = None) -> ScalarBuffer:
+    def _scalar(self, path: str, extract: dict[int, str] | None = None) -> ScalarBuffer:
         buf = self.scalars.get(path)
         if buf is None:
-            buf = self.scalars[path] = ScalarBuffer(path, split)
-        elif split is not None and buf.split != split:
-            buf.split = split
+            buf = self.scalars[path] = ScalarBuffer(path, dict(extract or {}))
+        elif extract is not None and buf.extract != extract:
+            buf.extract = dict(extract)
         return buf
+
+    def _figure(self, limb: str, kind: str, n: int) -> dict[int, str]:
+        """The (cached) figure columns of ``limb`` for ``kind`` "muscle" or "joint"."""
+        k = (limb, kind, n)
+        cols = self._extract.get(k)
+        if cols is None:
+            info = self.limb_info(limb)
+            cols = self._extract[k] = (figure_muscles if kind == "muscle" else figure_joints)(info, n)
+        return cols
 
     def _text(self, path: str) -> TextBuffer:
         buf = self.texts.get(path)
@@ -298,18 +334,15 @@ class RecordLogger:
         return buf
 
     def _muscles(self, path: str, limb: str, t: float, tick: int, values: FloatArray) -> None:
-        info = self.limb_info(limb)
-        split = [muscle_part(info, i) for i in range(len(values))]
-        self._scalar(path, split).append(t, tick, values)
+        self._scalar(path, self._figure(limb, "muscle", len(values))).append(t, tick, values)
 
     def _sensor_frame(self, path: str, limb: str, f: SensorFrame) -> None:
         self._tick(f.t, f.seq)
-        info = self.limb_info(limb)
         self._scalar(f"{path}/tension").append(f.t, f.seq, f.tension)
         self._muscles(f"{path}/length", limb, f.t, f.seq, f.length)
         if len(f.ref_length):
             self._muscles(f"{path}/ref_length", limb, f.t, f.seq, f.ref_length)
-        joints = [joint_part(info, i) for i in range(len(f.joint_angle))]
+        joints = self._figure(limb, "joint", len(f.joint_angle))
         self._scalar(f"{path}/joint_angle", joints).append(f.t, f.seq, f.joint_angle)
         st = self._limb(limb)
         prev = st.prev_tension
@@ -342,31 +375,36 @@ class RecordLogger:
             limb = self.limb_info(parts[1]) if len(parts) > 1 else None
             leaf = "/".join(parts[2:])
             width = len(buf.rows[-1])
-            if leaf in ("sensors/tension", "sensors/delta_f"):
-                names = [muscle_label(limb, i) for i in range(width)]
+            suffix = {"sensors/length": " l", "base/ref_length": " l_ref base",
+                      "command/ref_length": " l_ref", "sensors/ref_length": " l_ref applied",
+                      "sensors/tension": "", "sensors/delta_f": ""}.get(leaf)
+            if suffix is not None:  # per-muscle entities
+                colors = [_shade(_PALETTE[i % 10], leaf) for i in range(width)]
+                rec.log(path, rr.SeriesLines(names=[muscle_label(limb, i) + suffix for i in range(width)],
+                                             colors=colors), static=True)
+                for i, sub in buf.extract.items():
+                    rec.log(f"{path}/{sub}", rr.SeriesLines(names=[muscle_label(limb, i) + suffix],
+                                                            colors=[colors[i]] if i < width else None),
+                            static=True)
+            elif leaf == "sensors/joint_angle":
+                names = [limb.joint_names[i] if limb is not None and i < limb.n_joints else f"j{i}"
+                         for i in range(width)]
                 rec.log(path, rr.SeriesLines(names=names, colors=[_PALETTE[i % 10] for i in range(width)]),
                         static=True)
+                for i, sub in buf.extract.items():
+                    if i < width:
+                        rec.log(f"{path}/{sub}", rr.SeriesLines(names=[names[i]], colors=[_PALETTE[i % 10]]),
+                                static=True)
             elif leaf == "params/c_prime":
                 rec.log(path, rr.SeriesLines(names=["C′"], colors=[(0, 0, 0)], widths=[2.0]), static=True)
             elif leaf == "reflex/marker":
                 rec.log(path, rr.SeriesPoints(names=["reflex"], colors=[(220, 0, 0)], markers=["cross"],
                                               marker_sizes=[6.0]), static=True)
-            elif buf.split is not None:
-                suffix = {"sensors/length": "l", "base/ref_length": "l_ref base",
-                          "command/ref_length": "l_ref", "sensors/ref_length": "l_ref applied"}.get(leaf)
-                for i, sub in enumerate(buf.split):
-                    if suffix is None:
-                        label = limb.joint_names[i] if limb is not None and i < limb.n_joints else sub
-                        color = _PALETTE[i % 10]
-                    else:
-                        label = f"{muscle_label(limb, i)} {suffix}"
-                        color = _shade(_PALETTE[i % 10], leaf)
-                    rec.log(f"{path}/{sub}", rr.SeriesLines(names=[label], colors=[color]), static=True)
 
 
 def _shade(rgb: tuple[int, int, int], leaf: str) -> tuple[int, int, int]:
     """Measured length in the muscle's color, the final reference lighter, the base lighter still."""
-    mix = {"sensors/length": 0.0, "command/ref_length": 0.45, "sensors/ref_length": 0.3,
+    mix = {"command/ref_length": 0.45, "sensors/ref_length": 0.3,
            "base/ref_length": 0.7}.get(leaf, 0.0)
     return tuple(int(c + (255 - c) * mix) for c in rgb)  # type: ignore[return-value]
 

@@ -68,7 +68,8 @@ def test_record_subprocess(tmp_path: Path, peer: tuple[zenoh.Session, int]) -> N
     env = dict(os.environ, RERUN_ANALYTICS="0")
     proc = subprocess.Popen(
         [sys.executable, "-m", "musclenet.nodes.cli", "record", "--out", str(out),
-         "--listen", f"tcp/127.0.0.1:{port}", "--info-wait", "10"],
+         "--listen", f"tcp/127.0.0.1:{port}", "--info-wait", "10",
+         "--fifo", "256"],  # smaller than the burst: backpressure must lose nothing
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         pubs = {

@@ -39,15 +39,15 @@ def test_frames_fill_columns_and_delta_f() -> None:
     for seq in range(5):
         logger.ingest(SENSORS, codec.encode(fx.frame("left_arm", seq)))
     tension = logger.scalars[f"{ROBOT}/left_arm/sensors/tension"]
-    assert len(tension) == 5 and tension.split is None
+    assert len(tension) == 5 and tension.extract == {}
     (times, ticks, matrix), = tension.segments()
     assert ticks == [0, 1, 2, 3, 4]
     assert times == pytest.approx([0, 0.002, 0.004, 0.006, 0.008])
     assert matrix.shape == (5, 10)
     length = logger.scalars[f"{ROBOT}/left_arm/sensors/length"]
-    assert length.split == [f"m{n}" for n in range(1, 11)]
+    assert length.extract == {8: "m9", 9: "m10"}
     joints = logger.scalars[f"{ROBOT}/left_arm/sensors/joint_angle"]
-    assert joints.split == list(fx.JOINTS)
+    assert joints.extract == {3: "E_p"}
     delta = logger.scalars[f"{ROBOT}/left_arm/sensors/delta_f"]
     assert len(delta) == 4  # the first frame has no predecessor
     expected = fx.frame("left_arm", 1).tension - fx.frame("left_arm", 0).tension
@@ -67,7 +67,7 @@ def test_seq_gaps_and_missing() -> None:
     assert s.seq_missing == 2 + 3
     assert s.seq_backwards == 1  # the repeated 10
     ref = logger.scalars[f"{ROBOT}/left_arm/command/ref_length"]
-    assert len(ref) == 8 and ref.split is not None and ref.split[8] == "m9"
+    assert len(ref) == 8 and ref.extract[8] == "m9"
 
 
 def test_delta_f_skips_across_a_gap() -> None:
@@ -136,7 +136,8 @@ def test_flush_writes_entities_and_counts_logged(tmp_path: Path) -> None:
     for chunk in RrdReader(str(path)).stream().to_chunks():
         rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
     base = f"/{ROBOT}/left_arm"
-    for entity in ("sensors/tension", "sensors/delta_f", "sensors/length/m9", "sensors/joint_angle/E_p",
+    for entity in ("sensors/tension", "sensors/delta_f", "sensors/length", "sensors/length/m9",
+                   "sensors/joint_angle", "sensors/joint_angle/E_p", "sensors/ref_length/m10",
                    "command/ref_length/m10", "base/ref_length/m9", "params/c_prime", "reflex",
                    "reflex/marker"):
         assert f"{base}/{entity}" in rows, (entity, sorted(rows))
