@@ -307,8 +307,8 @@ class Recorder:
             else:
                 time.sleep(0.005)
         self.poll_side_inputs()
+        self.publish_status()  # the last status is recorded too
         self.logger.flush(self.rec)
-        self.publish_status()
 
     def close(self) -> None:
         """Undeclare everything on the session (the session itself is closed by ``run``)."""

@@ -4,6 +4,7 @@ One ``StreamStats`` per Zenoh key. ``seq`` gaps are tracked only for streams who
 messages carry consecutive tick numbers (SensorFrame, MuscleCommand): a jump from k to
 k + n (n > 1) is one gap of n - 1 missing messages; a seq at or below the last one is
 counted as ``seq_backwards`` (a restart or reordering) and restarts the tracking.
+``first_seq`` > 0 means the stream had started before the recorder heard it.
 """
 from __future__ import annotations
 
@@ -24,12 +25,15 @@ class StreamStats:
     seq_gaps: int = 0
     seq_missing: int = 0
     seq_backwards: int = 0
+    first_seq: int | None = None
     last_seq: int | None = None
     last_error: str = ""
 
     def track_seq(self, seq: int) -> None:
         """Update the gap counters with the next message's ``seq``."""
         last = self.last_seq
+        if self.first_seq is None:
+            self.first_seq = seq  # > 0: the stream started before we listened
         if last is not None:
             if seq > last + 1:
                 self.seq_gaps += 1

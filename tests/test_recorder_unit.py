@@ -66,6 +66,7 @@ def test_seq_gaps_and_missing() -> None:
     assert s.seq_gaps == 2
     assert s.seq_missing == 2 + 3
     assert s.seq_backwards == 1  # the repeated 10
+    assert s.first_seq == 0 and s.as_dict()["first_seq"] == 0 and "last_seq" not in s.as_dict()
     ref = logger.scalars[f"{ROBOT}/left_arm/command/ref_length"]
     assert len(ref) == 8 and ref.extract[8] == "m9"
 
