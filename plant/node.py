@@ -194,6 +194,7 @@ class Plant:
         return base
 
     def _collect_lockstep(self, seq: int, t: float) -> None:
+        self._poll_registry(seq, t)  # a controller that joined while nobody was owed owes this tick
         due = self.registry.owed(seq)
         deadline = time.monotonic() + self.cfg.deadline_s
         while due and not self.rt.stop:
