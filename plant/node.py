@@ -51,6 +51,7 @@ class PlantConfig:
     duration_s: float = 0.0  # sim seconds to run (0: until stopped)
     wait_for: tuple[str, ...] = ()  # node names that must be up before tick 0
     wait_timeout_s: float = 30.0
+    latency_log: str = ""  # write every taken command's timing here (.npz); "" = off, no cost
 
 
 @dataclass
@@ -92,6 +93,13 @@ class Plant:
         self.limbs: dict[str, LimbChannel] = {}
         self._disturbances: list[tuple[float, int, DisturbanceRequest]] = []
         self._dist_counter = 0
+        #: --latency-log: one (limb index, seq, frame_stamp_ns, recv_ns, take_ns, n_active) per
+        #: taken command; None when off (the only cost then is one ``is not None`` per command)
+        self._latency: list[tuple[int, int, int, int, int, int]] | None = \
+            [] if config.latency_log else None
+        self._limb_index: dict[str, int] = {}
+        self.loop_wall_s = 0.0
+        self.loop_cpu_s = 0.0
 
     def info(self) -> PlantInfo:
         return PlantInfo(robot=self.desc.robot, limbs=self.desc.limbs, control_hz=self.desc.control_hz,
@@ -101,6 +109,7 @@ class Plant:
     # -- setup ------------------------------------------------------------------------------
     def _setup(self, first: dict[str, np.ndarray]) -> None:
         for limb in self.desc.limbs:
+            self._limb_index[limb.name] = len(self._limb_index)
             ref = np.asarray(first[limb.name], dtype=np.float64)
             self.limbs[limb.name] = LimbChannel(
                 name=limb.name, gate=CommandGate(limb, self.dt, ref.copy()),
@@ -150,6 +159,7 @@ class Plant:
                           limb=ch.name)
 
     def _take_command(self, rx: Received, seq: int, t: float, lockstep: bool) -> MuscleCommand | None:
+        take_ns = time.time_ns() if self._latency is not None else 0
         try:
             parsed = keys.parse_key(rx.key)
         except ValueError as exc:
@@ -180,6 +190,9 @@ class Plant:
             ch.held = False
             self.rt.event("watchdog_resume", f"{ch.name} commanded again", seq=seq, t=t, limb=ch.name)
         self.stats.applied_commands += 1
+        if self._latency is not None:
+            self._latency.append((self._limb_index[ch.name], cmd.seq, cmd.frame_stamp_ns, rx.recv_ns,
+                                  take_ns, cmd.n_active))
         return cmd
 
     def _take_base(self, rx: Received, seq: int, t: float) -> BaseReference | None:
@@ -278,10 +291,10 @@ class Plant:
                           data=dict(req.params))
 
     def _publish_frames(self, seq: int, t: float, states: dict) -> None:
-        stamp = time.time_ns()
         for name, ch in self.limbs.items():
             s = states[name]
-            frame = SensorFrame(limb=name, seq=seq, t=t, stamp_ns=stamp, tension=s.tension,
+            # stamped per limb, just before it is encoded and put: latency is measured from here
+            frame = SensorFrame(limb=name, seq=seq, t=t, stamp_ns=time.time_ns(), tension=s.tension,
                                 length=s.length, joint_angle=s.joint_angle,
                                 ref_length=ch.gate.applied, base_seq=ch.base_seq)
             self.rt.publish(ch.sensors_key, frame, realtime=True)
@@ -303,6 +316,7 @@ class Plant:
                   f"{self.desc.physics_hz:g} Hz physics, limbs {list(self.limbs)}", flush=True)
             seq, states = 0, first
             wall0 = time.monotonic()
+            cpu0 = time.process_time()
             last_wall = wall0
             n_ticks = round(self.cfg.duration_s * self.desc.control_hz) if self.cfg.duration_s > 0 else -1
             while not self.rt.stop and seq != n_ticks:
@@ -323,6 +337,8 @@ class Plant:
                 seq += 1
                 self.stats.ticks = seq
                 self.rt.maybe_status(t)
+            self.loop_wall_s = time.monotonic() - wall0
+            self.loop_cpu_s = time.process_time() - cpu0  # every thread of the process
             self.rt.event("plant_stopped", f"stopped after {seq} ticks ({seq * self.dt:.3f} s sim, "
                           f"{time.monotonic() - wall0:.2f} s wall)" +
                           (f" by {self.rt.stop.signal_name}" if self.rt.stop.signal_name else ""))
@@ -334,12 +350,23 @@ class Plant:
             if hasattr(self, "registry"):
                 self.registry.stop()
             self._report()
+            self._write_latency_log()
+
+    def _write_latency_log(self) -> None:
+        if self._latency is None:
+            return
+        rows = np.asarray(self._latency, dtype=np.int64).reshape(-1, 6)
+        np.savez(self.cfg.latency_log, limbs=np.asarray(list(self.limbs)), limb=rows[:, 0], seq=rows[:, 1],
+                 frame_stamp_ns=rows[:, 2], recv_ns=rows[:, 3], take_ns=rows[:, 4], n_active=rows[:, 5])
+        print(f"[plant] latency log: {len(rows)} commands -> {self.cfg.latency_log}", flush=True)
 
     def _report(self) -> None:
         periods = np.asarray(self.stats.periods[1:]) * 1e6
         summary = {
             "ticks": self.stats.ticks,
             "sim_time_s": self.stats.ticks * self.dt,
+            "loop_wall_s": round(self.loop_wall_s, 4),
+            "loop_cpu_s": round(self.loop_cpu_s, 4),
             "deadline_misses": self.stats.deadline_misses,
             "stale_commands": self.stats.stale_commands,
             "rejected_commands": self.stats.rejected_commands,
@@ -376,6 +403,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="comma-separated node names that must be up before tick 0")
     parser.add_argument("--wait-timeout", type=float, default=30.0,
                         help="seconds to wait for --wait-for nodes (default 30)")
+    parser.add_argument("--latency-log", default="", metavar="FILE",
+                        help="write each taken command's frame stamp and receive times to FILE "
+                             "(.npz; for `musclenet bench`; default: off)")
     add_network_arguments(parser)
 
 
@@ -393,7 +423,7 @@ def run(args: argparse.Namespace) -> int:
     config = PlantConfig(clock=args.clock, deadline_s=args.deadline, watchdog_s=args.watchdog,
                          duration_s=args.duration,
                          wait_for=tuple(n for n in args.wait_for.split(",") if n),
-                         wait_timeout_s=args.wait_timeout)
+                         wait_timeout_s=args.wait_timeout, latency_log=args.latency_log)
     opts = network_options(args)
     plant: Plant | None = None
 
