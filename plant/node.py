@@ -10,7 +10,10 @@ Each control tick k (t = k / control_hz) the plant
 
 A limb whose commands stop for longer than ``--watchdog`` is held at its last valid
 reference (the driver keeps it) and a ``watchdog_hold`` event is published; a limb whose
-process disappears (liveliness) is held at once (``controller_lost``).
+process disappears (liveliness) is held at once (``controller_lost``). A limb that misses
+``--miss-limit`` lockstep deadlines in a row is no longer waited for (``unresponsive``).
+``--on-unresponsive`` says what then happens to the run: ``continue`` (default; event
+``run_continues``) or ``stop`` (event ``run_stopping``, exit code 3).
 """
 from __future__ import annotations
 
@@ -38,6 +41,9 @@ from musclenet.protocol.messages import (
 from musclenet.protocol.session import add_network_arguments, network_options
 
 CLOCKS = ("realtime", "lockstep")
+UNRESPONSIVE_POLICIES = ("continue", "stop")
+#: exit code of a plant that stopped the run because a controller failed (--on-unresponsive stop)
+EXIT_CONTROLLER_FAILED = 3
 
 
 @dataclass
@@ -51,6 +57,7 @@ class PlantConfig:
     duration_s: float = 0.0  # sim seconds to run (0: until stopped)
     wait_for: tuple[str, ...] = ()  # node names that must be up before tick 0
     wait_timeout_s: float = 30.0
+    on_unresponsive: str = "continue"  # a limb frozen/lost: keep running (held) or stop the run
     latency_log: str = ""  # write every taken command's timing here (.npz); "" = off, no cost
 
 
@@ -93,6 +100,7 @@ class Plant:
         self.limbs: dict[str, LimbChannel] = {}
         self._disturbances: list[tuple[float, int, DisturbanceRequest]] = []
         self._dist_counter = 0
+        self.exit_code = 0
         #: --latency-log: one (limb index, seq, frame_stamp_ns, recv_ns, take_ns, n_active) per
         #: taken command; None when off (the only cost then is one ``is not None`` per command)
         self._latency: list[tuple[int, int, int, int, int, int]] | None = \
@@ -144,11 +152,24 @@ class Plant:
                 self.rt.event("node_down", f"{change.kind}/{change.name} went away", "warn", seq=seq, t=t)
                 if change.name in self.limbs:
                     self._hold(self.limbs[change.name], "controller_lost", seq, t)
+                    self._controller_failed(f"{change.kind}/{change.name} went away", seq, t)
             else:
                 text = f"{change.kind}/{change.name} up, answers {list(change.info.answers)} " \
                        f"every {change.info.period_ticks} tick(s)"
                 self.rt.event("node_up", text + (f" ({change.error})" if change.error else ""),
                               seq=seq, t=t)
+
+    def _controller_failed(self, what: str, seq: int, t: float) -> None:
+        """Apply --on-unresponsive: say whether the run goes on, and stop it if it must not."""
+        if self.cfg.on_unresponsive == "stop":
+            if self.exit_code == 0:
+                self.exit_code = EXIT_CONTROLLER_FAILED
+                self.rt.event("run_stopping", f"{what}: stopping the run (--on-unresponsive stop)",
+                              "error", seq=seq, t=t)
+            self.rt.stop.set()
+        else:
+            self.rt.event("run_continues", f"{what}: the run goes on, its limb held "
+                          "(--on-unresponsive continue)", "warn", seq=seq, t=t)
 
     # -- per tick ---------------------------------------------------------------------------
     def _hold(self, ch: LimbChannel, why: str, seq: int, t: float) -> None:
@@ -189,6 +210,12 @@ class Plant:
         if ch.held:
             ch.held = False
             self.rt.event("watchdog_resume", f"{ch.name} commanded again", seq=seq, t=t, limb=ch.name)
+            if lockstep:  # answering the current tick again: wait for it again
+                for node in self.registry.owners(("command", ch.name)):
+                    if not node.responsive:
+                        node.responsive, node.misses = True, 0
+                        self.rt.event("responsive", f"{node.info.kind}/{node.info.name} answers "
+                                      "again; waited for again", seq=seq, t=t, limb=ch.name)
         self.stats.applied_commands += 1
         if self._latency is not None:
             self._latency.append((self._limb_index[ch.name], cmd.seq, cmd.frame_stamp_ns, rx.recv_ns,
@@ -250,6 +277,7 @@ class Plant:
                     node.responsive = False
                     self.rt.event("unresponsive", f"{node.info.kind}/{node.info.name} missed "
                                   f"{node.misses} deadlines; no longer waited for", "error", seq=seq, t=t)
+                    self._controller_failed(f"{node.info.kind}/{node.info.name} unresponsive", seq, t)
         self.rt.event("deadline_miss", f"tick {seq}: no answer within {self.cfg.deadline_s} s from "
                       f"{sorted(':'.join(a) for a in due)}", "warn", seq=seq, t=t, echo=False)
 
@@ -270,6 +298,9 @@ class Plant:
         for ch in self.limbs.values():
             if ch.got_command and not ch.held and now - ch.last_cmd_wall > self.cfg.watchdog_s:
                 self._hold(ch, "watchdog_hold", seq, t)
+                if self.cfg.clock == "realtime":  # lockstep decides by its deadlines
+                    self._controller_failed(f"{ch.name} sent no command for "
+                                            f"{now - ch.last_cmd_wall:.3f} s", seq, t)
 
     def _apply_disturbances(self, seq: int, t: float) -> None:
         for rx in self.requests.drain():
@@ -343,7 +374,7 @@ class Plant:
                           f"{time.monotonic() - wall0:.2f} s wall)" +
                           (f" by {self.rt.stop.signal_name}" if self.rt.stop.signal_name else ""))
             self.rt.maybe_status(seq * self.dt, force=True)
-            return 0
+            return self.exit_code
         finally:
             self.driver.deactivate()
             self.driver.close()
@@ -395,8 +426,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="driver option (repeatable), e.g. --set tension_noise=0.2")
     parser.add_argument("--deadline", type=float, default=1.0,
                         help="lockstep: seconds to wait for a tick's answers (default 1.0)")
+    parser.add_argument("--miss-limit", type=int, default=3,
+                        help="lockstep: consecutive missed deadlines before a node is no longer "
+                             "waited for (unresponsive; default 3)")
     parser.add_argument("--watchdog", type=float, default=0.1,
                         help="hold a limb whose commands stopped for this many s (default 0.1)")
+    parser.add_argument("--on-unresponsive", choices=UNRESPONSIVE_POLICIES, default="continue",
+                        help="when a limb is unresponsive (lockstep: --miss-limit deadlines; "
+                             "realtime: the watchdog) or its process is gone: hold it and go on "
+                             f"(default), or stop the run with exit code {EXIT_CONTROLLER_FAILED}")
     parser.add_argument("--duration", type=float, default=0.0,
                         help="stop after this many simulated seconds (default: run until stopped)")
     parser.add_argument("--wait-for", default="",
@@ -421,6 +459,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"musclenet plant: {exc}", flush=True)
         return 2
     config = PlantConfig(clock=args.clock, deadline_s=args.deadline, watchdog_s=args.watchdog,
+                         miss_limit=args.miss_limit, on_unresponsive=args.on_unresponsive,
                          duration_s=args.duration,
                          wait_for=tuple(n for n in args.wait_for.split(",") if n),
                          wait_timeout_s=args.wait_timeout, latency_log=args.latency_log)
