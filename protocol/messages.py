@@ -23,13 +23,28 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Schema version spoken by this code: (major, minor). A different major is refused; a
 #: newer minor is accepted and its unknown fields are ignored.
-SCHEMA_VERSION: tuple[int, int] = (1, 0)
+SCHEMA_VERSION: tuple[int, int] = (1, 1)
 
 REFLEX_KINDS = ("stretch", "golgi", "reciprocal")
 TRIGGERS = ("tension", "velocity")
 LEVELS = ("debug", "info", "warn", "error")
 CLOCKS = ("realtime", "lockstep")
 
+#: Longest transmission delay an arc may have (s); the paper's arcs have none, nerves 10-50 ms.
+MAX_DELAY = 0.1
+
+#: ReflexParams arc fields: name -> (lowest, lowest excluded?, highest, unit).
+ARC_FLOAT_RANGES: dict[str, tuple[float, bool, float, str]] = {
+    "stretch_delay": (0.0, False, MAX_DELAY, "s"),
+    "golgi_threshold": (0.0, True, 10_000.0, "N"),
+    "golgi_gain": (0.0, False, 1e-3, "m per N (is it in mm?)"),
+    "golgi_relax": (0.0, False, 0.1, "m (is it in mm?)"),
+    "golgi_recovery": (0.0, True, 60.0, "s"),
+    "golgi_delay": (0.0, False, MAX_DELAY, "s"),
+    "recip_relax": (0.0, False, 0.1, "m (is it in mm?)"),
+    "recip_time": (0.0, True, 60.0, "s"),
+    "recip_delay": (0.0, False, MAX_DELAY, "s"),
+}
 
 _REQUIRED = object()
 
@@ -250,6 +265,17 @@ class ReflexParams(Message):
     (Δl > c_velocity, m per sample). ``inhibition``: per muscle index, the indices inhibited
     while it reflexes; empty = use the limb's default map. ``apply_seq``: the tick from which
     a ``params_set`` takes effect (-1: the next frame the limb receives).
+
+    Since schema 1.1, the further reflex arcs (``nodes/arcs.py``; all off by default, so a
+    1.0 sender's parameters behave as before). ``enabled`` and the fields above are the
+    stretch arc's. Delays (``*_delay``, s, 0 … ``MAX_DELAY``): the arc acts on the sensor
+    frame from t − delay. Golgi tendon reflex (``golgi``): while a muscle's tension exceeds
+    ``golgi_threshold`` (N) its reference is lengthened by ``golgi_gain`` m per N over the
+    threshold, at most ``golgi_relax`` m (``golgi_gain`` = 0: by ``golgi_relax`` at once),
+    returning to 0 linearly over ``golgi_recovery`` s; with ``golgi_inhibits_stretch`` the
+    muscle's stretch reflex is released and blocked while it lasts. Reciprocal innervation
+    (``reciprocal``): a stretch reflex of muscle i lengthens its antagonists by
+    ``recip_relax`` m at once, returning to 0 linearly over ``recip_time`` s.
     """
 
     TYPE: ClassVar[str] = "ReflexParams"
@@ -263,10 +289,28 @@ class ReflexParams(Message):
     c_velocity: float = wire("float", 0.002)
     inhibition: tuple[tuple[int, ...], ...] = wire("int[][]", ())
     apply_seq: int = wire("int", -1)
+    # -- schema 1.1: the further arcs (nodes/arcs.py) --------------------------------------
+    stretch_delay: float = wire("float", 0.0)  # s
+    golgi: bool = wire("bool", False)
+    golgi_threshold: float = wire("float", 150.0)  # N
+    golgi_gain: float = wire("float", 1e-4)  # m per N over the threshold (0: fixed golgi_relax)
+    golgi_relax: float = wire("float", 0.010)  # m: the cap (gain > 0) or the fixed relaxation
+    golgi_recovery: float = wire("float", 0.5)  # s
+    golgi_delay: float = wire("float", 0.0)  # s
+    golgi_inhibits_stretch: bool = wire("bool", True)
+    reciprocal: bool = wire("bool", False)
+    recip_relax: float = wire("float", 0.005)  # m
+    recip_time: float = wire("float", 0.5)  # s
+    recip_delay: float = wire("float", 0.0)  # s
 
     def __post_init__(self) -> None:
-        for name in ("c_prime", "dl_stretch", "dt_loose", "c_velocity"):
+        for name in ("c_prime", "dl_stretch", "dt_loose", "c_velocity", *ARC_FLOAT_RANGES):
             _finite(getattr(self, name), name)
+        for name, (lo, lo_open, hi, unit) in ARC_FLOAT_RANGES.items():
+            value = getattr(self, name)
+            if value < lo or (lo_open and value == lo) or value > hi:
+                low = f"> {lo:g}" if lo_open else f">= {lo:g}"
+                raise SchemaError(f"{name} must be {low} and <= {hi:g} {unit}, got {value}")
         if self.c_prime <= 0:
             raise SchemaError(f"c_prime must be > 0 N, got {self.c_prime}")
         if self.dl_stretch < 0:
