@@ -1,9 +1,10 @@
 """``musclenet limb --limb NAME``: one limb's stretch reflex as its own process.
 
-A thin Zenoh shell around the pure core in ``nodes/reflex.py``. It subscribes to its own
+A thin Zenoh shell around the pure reflex arcs in ``nodes/arcs.py`` (the paper's stretch
+reflex ``nodes/reflex.py``, plus optional Golgi, reciprocal and delays). It subscribes to its own
 limb's ``sensors``, ``base`` and ``params_set`` keys only (never another limb's: the paper's
 independent limbs), and answers every sensor frame with one ``MuscleCommand`` =
-base reference + reflex offsets, plus a ``ReflexEvent`` per triggered muscle.
+base reference + reflex offsets, plus a ``ReflexEvent`` per muscle an arc starts on.
 
 * lockstep (the plant says so in its ``info``): every frame is answered exactly once, in
   order, after the base reference the frame names (``base_seq``) has arrived.
@@ -24,7 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from musclenet.nodes import reflex
+from musclenet.nodes import arcs
+from musclenet.nodes.arc_cli import add_arc_arguments, arc_values
 from musclenet.nodes.runtime import NodeRuntime, Received
 from musclenet.protocol import keys
 from musclenet.protocol.codec import decode_as, encode
@@ -60,7 +62,9 @@ class LimbCounters:
     commands: int = 0
     skipped: int = 0
     stale: int = 0
-    triggers: int = 0
+    triggers: int = 0  # stretch reflexes
+    golgi: int = 0
+    reciprocal: int = 0
     per_muscle: dict[int, int] = field(default_factory=dict)
 
 
@@ -107,15 +111,16 @@ class Limb:
     def _adopt(self, plant: PlantInfo, info: LimbInfo) -> None:
         self.plant, self.info = plant, info
         self.settings = self._compile(self.params)
-        self.state = reflex.ReflexState.initial(info.n_muscles)
+        self.state = arcs.ArcState.initial(info.n_muscles)
         self.base, self.base_seq = None, -1
 
-    def _compile(self, params: ReflexParams) -> reflex.ReflexSettings:
+    def _compile(self, params: ReflexParams) -> arcs.ArcSettings:
         assert self.info is not None
         kw = {}
         if self.info.spring_k > 0 and self.info.spring_f0 > 0:
             kw = {"spring_k": self.info.spring_k, "spring_f0": self.info.spring_f0}
-        return reflex.ReflexSettings.from_params(params, self.info.n_muscles, self.info.inhibition, **kw)
+        return arcs.ArcSettings.from_params(params, self.info.n_muscles, self.info.inhibition,
+                                            antagonists=self.info.antagonists, **kw)
 
     @property
     def lockstep(self) -> bool:
@@ -160,9 +165,11 @@ class Limb:
             self.settings = self._compile(self.params)
             self.rt.event("params_applied", f"C'={params.c_prime:g} N, dl={params.dl_stretch * 1e3:g} mm, "
                           f"dt_loose={params.dt_loose:g} s, enabled={params.enabled}, "
-                          f"trigger={params.trigger}", seq=frame.seq, t=frame.t, limb=self.name,
+                          f"trigger={params.trigger}, golgi={params.golgi}, reciprocal={params.reciprocal}",
+                          seq=frame.seq, t=frame.t, limb=self.name,
                           data={"c_prime": params.c_prime, "dl_stretch": params.dl_stretch,
-                                "dt_loose": params.dt_loose, "enabled": float(params.enabled)})
+                                "dt_loose": params.dt_loose, "enabled": float(params.enabled),
+                                "golgi": float(params.golgi), "reciprocal": float(params.reciprocal)})
 
     def parse_frame(self, rx: Received) -> SensorFrame | None:
         frame = self.rt.decode_or_count(rx, SensorFrame, "sensors")
@@ -189,26 +196,29 @@ class Limb:
         self._apply_due_params(frame)
         if self.base is None:
             self.base = frame.ref_length.copy()  # latch: "the constant muscle length is kept"
-        result = reflex.step(self.state, frame, self.settings)
+        result = arcs.step(self.state, frame, self.settings)
         self.state = result.state
         ref = self.base + result.offsets
         assert self.info is not None
         np.clip(ref, self.info.length_min, self.info.length_max, out=ref)
         cmd = MuscleCommand(limb=self.name, seq=frame.seq, t=frame.t, stamp_ns=time.time_ns(),
                             ref_length=ref, frame_stamp_ns=frame.stamp_ns, base_seq=self.base_seq,
-                            n_active=int(self.state.active(frame.t).sum()))
+                            n_active=result.n_active)
         self.rt.publish(self.command_key, cmd, realtime=True)
         self.counters.frames += 1
         self.counters.commands += 1
-        for trig in result.triggers:
-            number = self.info.muscle_numbers[trig.muscle_index]
-            self.counters.triggers += 1
-            self.counters.per_muscle[number] = self.counters.per_muscle.get(number, 0) + 1
+        for ev in result.events:
+            number = self.info.muscle_numbers[ev.muscle_index]
+            if ev.kind == "stretch":
+                self.counters.triggers += 1
+                self.counters.per_muscle[number] = self.counters.per_muscle.get(number, 0) + 1
+            else:
+                setattr(self.counters, ev.kind, getattr(self.counters, ev.kind) + 1)
             self.rt.publish(self.reflex_key, ReflexEvent(
                 limb=self.name, seq=frame.seq, t=frame.t, stamp_ns=cmd.stamp_ns,
-                muscle_index=trig.muscle_index, muscle_number=number, delta_f=trig.delta,
-                contraction=trig.contraction,
-                inhibited=tuple(self.info.muscle_numbers[j] for j in trig.inhibited)))
+                muscle_index=ev.muscle_index, muscle_number=number, delta_f=ev.delta,
+                contraction=ev.contraction, kind=ev.kind,
+                inhibited=tuple(self.info.muscle_numbers[j] for j in ev.inhibited)))
         return cmd
 
     def wait_for_base(self, frame: SensorFrame, bases) -> None:
@@ -303,6 +313,7 @@ def load_params(path: Path | None, limb: str, args: argparse.Namespace) -> Refle
         values["enabled"] = False
     if args.retrigger:
         values["retrigger"] = True
+    values.update(arc_values(args))
     return ReflexParams(limb=limb, **values)
 
 
@@ -326,6 +337,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--on-plant-loss", choices=PLANT_LOSS_POLICIES, default="wait",
                         help="when the plant goes away: wait for it (default) or exit")
     parser.add_argument("--duration", type=float, default=0.0, help="exit after this many wall seconds")
+    add_arc_arguments(parser)
     add_network_arguments(parser)
 
 
