@@ -45,10 +45,11 @@ def _mean_between(t: np.ndarray, x: np.ndarray, t0: float, t1: float) -> float:
     return float(x[sel].mean()) if sel.any() else float("nan")
 
 
-def reflex_counts(events: dict, limb: str, info: LimbInfo) -> dict[str, int]:
+def reflex_counts(events: dict, limb: str, info: LimbInfo, kind: str = "stretch") -> dict[str, int]:
+    """Events of one arc ``kind`` per muscle number (only muscles with any)."""
     counts = {str(n): 0 for n in info.muscle_numbers}
     for r in events.get("reflexes", []):
-        if r["limb"] == limb:
+        if r["limb"] == limb and r.get("kind", "stretch") == kind:
             counts[str(r["muscle"])] = counts.get(str(r["muscle"]), 0) + 1
     return {k: v for k, v in counts.items() if v} or {}
 
@@ -60,7 +61,8 @@ def protective(arr: dict[str, np.ndarray], events: dict, info: LimbInfo, t_first
     max_ep = float(q[after].max())
     return {"max_elbow_pitch": max_ep, "limit_reached": bool(max_ep >= -LIMIT_TOL),
             "reflexes": reflex_counts(events, arr["limb"], info),
-            "elbow_before": _mean_between(t, q, t_first - WINDOW, t_first)}
+            "elbow_before": _mean_between(t, q, t_first - WINDOW, t_first),
+            "elbow_after": _mean_between(t, q, t_end - WINDOW, t_end)}
 
 
 def postural(arr: dict[str, np.ndarray], events: dict, info: LimbInfo, t_first: float,
@@ -103,4 +105,36 @@ def lift(arr: dict[str, np.ndarray], events: dict, info: LimbInfo, t_first: floa
             "reflexes": reflex_counts(events, arr["limb"], info)}
 
 
-METRICS = {"protective": protective, "postural": postural, "feedback": feedback, "lift": lift}
+def antagonist_pairs(info: LimbInfo) -> list[tuple[int, int]]:
+    """Unordered antagonist pairs (muscle indices) of the limb, from ``LimbInfo.antagonists``."""
+    return sorted({(min(i, j), max(i, j)) for i, row in enumerate(info.antagonists) for j in row if i != j})
+
+
+def cocontraction(tension: np.ndarray, pairs: list[tuple[int, int]]) -> np.ndarray:
+    """Internal (co-contraction) tension per tick: the sum over antagonist pairs of min(f_i, f_j)."""
+    if not pairs:
+        return np.zeros(len(tension))
+    i, j = np.array(pairs).T
+    return np.minimum(tension[:, i], tension[:, j]).sum(axis=1)
+
+
+def arcs(arr: dict[str, np.ndarray], events: dict, info: LimbInfo, t_first: float,
+         t_end: float) -> dict[str, Any]:
+    """The protective impacts seen by the further arcs: joint safety, muscle load, co-contraction."""
+    t, q = arr["t"], smooth(arr["joint_angle"][:, elbow_index(info)], arr["t"])
+    sel = (t >= t_first) & (t < t_end)
+    f = arr["tension"][sel]
+    peak = np.unravel_index(int(np.argmax(f)), f.shape)
+    co = cocontraction(f, antagonist_pairs(info))
+    before = cocontraction(arr["tension"][(t >= t_first - WINDOW) & (t < t_first)], antagonist_pairs(info))
+    max_ep = float(q[sel].max())
+    return {"max_elbow_pitch": max_ep, "limit_reached": bool(max_ep >= -LIMIT_TOL),
+            "peak_tension": float(f[peak]), "peak_muscle": int(info.muscle_numbers[peak[1]]),
+            "cocontraction_mean": float(co.mean()), "cocontraction_peak": float(co.max()),
+            "cocontraction_before": float(before.mean()) if len(before) else float("nan"),
+            "reflexes": reflex_counts(events, arr["limb"], info),
+            "golgi": reflex_counts(events, arr["limb"], info, "golgi"),
+            "reciprocal": reflex_counts(events, arr["limb"], info, "reciprocal")}
+
+
+METRICS = {"protective": protective, "postural": postural, "feedback": feedback, "lift": lift, "arcs": arcs}
