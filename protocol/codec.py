@@ -27,7 +27,15 @@ from musclenet.protocol.errors import (
     VersionError,
 )
 from musclenet.protocol.keys import is_name
-from musclenet.protocol.messages import MESSAGE_TYPES, SCHEMA_VERSION, LimbInfo, Message
+from musclenet.protocol.messages import (
+    MESSAGE_TYPES,
+    SCHEMA_VERSION,
+    LimbInfo,
+    Message,
+    MuscleCommand,
+    SensorFrame,
+    all_finite,
+)
 
 M = TypeVar("M", bound=Message)
 
@@ -68,6 +76,9 @@ def _fields_map(msg: Message) -> dict[str, Any]:
 
 def encode(msg: Message) -> bytes:
     """The wire bytes of ``msg``."""
+    fast = _FAST_ENCODE.get(type(msg))
+    if fast is not None:
+        return fast(msg)
     body = {"type": msg.TYPE, "v": list(SCHEMA_VERSION)}
     body.update(_fields_map(msg))
     return msgpack.packb(body, use_bin_type=True)
@@ -86,7 +97,7 @@ def _decode_value(name: str, kind: str, value: Any) -> Any:  # noqa: C901 - one 
         arr = np.frombuffer(value, dtype=_F8)
         if len(arr) > _MAX_ARRAY:
             raise ArrayLengthError(f"field {name!r}: {len(arr)} elements, more than {_MAX_ARRAY}")
-        if not np.isfinite(arr).all():
+        if not all_finite(arr):
             raise NonFiniteError(f"field {name!r} has non-finite values")
         return arr.astype(np.float64)  # native byte order, owned copy
     if kind == "float":
@@ -187,6 +198,11 @@ def decode(data: bytes | bytearray | memoryview, expect: type[M] | None = None) 
         cls = MESSAGE_TYPES[body["type"]]
         if expect is not None and cls is not expect:
             raise UnknownTypeError(f"expected {expect.TYPE}, got {cls.TYPE}")
+        fast = _FAST_DECODE.get(cls)
+        if fast is not None:
+            msg = fast(body)
+            if msg is not None:
+                return msg
         return _build(cls, body)
     except ProtocolError:
         raise
@@ -197,3 +213,106 @@ def decode(data: bytes | bytearray | memoryview, expect: type[M] | None = None) 
 def decode_as(data: bytes | bytearray | memoryview, expect: type[M]) -> M:
     """``decode`` narrowed to one message type (typed for callers)."""
     return decode(data, expect)  # type: ignore[return-value]
+
+
+# -- fast paths for the per-tick messages -----------------------------------------------------
+# SensorFrame and MuscleCommand cross the network once per limb per tick (and every observer
+# decodes them again), so they skip the generic per-field dispatch. Encoding builds the same
+# map in the same field order (same bytes; the golden fixtures pin this). Decoding handles
+# only the happy path: it checks everything the generic decoder and the constructor check,
+# and at the first doubt returns None so the generic path runs and raises its exact error.
+# If a message's fields ever change, the fast path switches itself off (``_layout_ok``).
+
+_SENSOR_FIELDS = ("limb", "seq", "t", "stamp_ns", "tension", "length", "joint_angle", "ref_length",
+                  "base_seq")
+_COMMAND_FIELDS = ("limb", "seq", "t", "stamp_ns", "ref_length", "frame_stamp_ns", "base_seq", "n_active")
+_packb = msgpack.packb
+_new = object.__new__
+_set = object.__setattr__
+
+
+def _layout_ok(cls: type[Message], names: tuple[str, ...]) -> bool:
+    return tuple(f.name for f in fields(cls)) == names  # type: ignore[arg-type]
+
+
+def _f8(value: Any) -> bytes:
+    return np.ascontiguousarray(value, dtype=_F8).tobytes()
+
+
+def _encode_sensor_frame(m: SensorFrame) -> bytes:
+    if not is_name(m.limb):
+        raise SchemaError(f"SensorFrame.limb must be a name (1-63 of a-z 0-9 _ -), got {m.limb!r}")
+    return _packb({"type": "SensorFrame", "v": list(SCHEMA_VERSION), "limb": m.limb, "seq": int(m.seq),
+                   "t": float(m.t), "stamp_ns": int(m.stamp_ns), "tension": _f8(m.tension),
+                   "length": _f8(m.length), "joint_angle": _f8(m.joint_angle),
+                   "ref_length": _f8(m.ref_length), "base_seq": int(m.base_seq)}, use_bin_type=True)
+
+
+def _encode_muscle_command(m: MuscleCommand) -> bytes:
+    if not is_name(m.limb):
+        raise SchemaError(f"MuscleCommand.limb must be a name (1-63 of a-z 0-9 _ -), got {m.limb!r}")
+    return _packb({"type": "MuscleCommand", "v": list(SCHEMA_VERSION), "limb": m.limb, "seq": int(m.seq),
+                   "t": float(m.t), "stamp_ns": int(m.stamp_ns), "ref_length": _f8(m.ref_length),
+                   "frame_stamp_ns": int(m.frame_stamp_ns), "base_seq": int(m.base_seq),
+                   "n_active": int(m.n_active)}, use_bin_type=True)
+
+
+def _int_in(value: Any, lo: int) -> bool:
+    return type(value) is int and lo <= value <= _INT64_MAX
+
+
+def _arrays(blobs: tuple[Any, ...]) -> list[np.ndarray] | None:
+    """The f8[] blobs as owned native float64 arrays, or None if any is not valid."""
+    for b in blobs:
+        if type(b) is not bytes or len(b) % 8 or len(b) > 8 * _MAX_ARRAY:
+            return None
+    if not all_finite(np.frombuffer(b"".join(blobs), dtype=_F8)):  # one pass for all of them
+        return None
+    return [np.frombuffer(b, dtype=_F8).astype(np.float64) for b in blobs]
+
+
+def _decode_sensor_frame(body: dict[str, Any]) -> SensorFrame | None:
+    g = body.get
+    limb, seq, t, stamp, base_seq = g("limb"), g("seq"), g("t"), g("stamp_ns"), g("base_seq", -1)
+    if not (type(limb) is str and is_name(limb) and _int_in(seq, 0) and type(t) is float and math.isfinite(t)
+            and _int_in(stamp, _INT64_MIN) and _int_in(base_seq, -1)):
+        return None
+    arrays = _arrays((g("tension"), g("length"), g("joint_angle"), g("ref_length")))
+    if arrays is None:
+        return None
+    tension, length, joint_angle, ref_length = arrays
+    if not len(tension) == len(length) == len(ref_length):
+        return None
+    msg = _new(SensorFrame)
+    for name, value in zip(_SENSOR_FIELDS, (limb, seq, t, stamp, tension, length, joint_angle, ref_length,
+                                            base_seq), strict=True):
+        _set(msg, name, value)
+    return msg
+
+
+def _decode_muscle_command(body: dict[str, Any]) -> MuscleCommand | None:
+    g = body.get
+    limb, seq, t, stamp = g("limb"), g("seq"), g("t"), g("stamp_ns")
+    frame_stamp, base_seq, n_active = g("frame_stamp_ns", 0), g("base_seq", -1), g("n_active", 0)
+    if not (type(limb) is str and is_name(limb) and _int_in(seq, 0) and type(t) is float and math.isfinite(t)
+            and _int_in(stamp, _INT64_MIN) and _int_in(frame_stamp, _INT64_MIN) and _int_in(base_seq, -1)
+            and _int_in(n_active, 0)):
+        return None
+    arrays = _arrays((g("ref_length"),))
+    if arrays is None:
+        return None
+    msg = _new(MuscleCommand)
+    for name, value in zip(_COMMAND_FIELDS, (limb, seq, t, stamp, arrays[0], frame_stamp, base_seq, n_active),
+                           strict=True):
+        _set(msg, name, value)
+    return msg
+
+
+_FAST_ENCODE: dict[type, Any] = {}
+_FAST_DECODE: dict[type, Any] = {}
+if _layout_ok(SensorFrame, _SENSOR_FIELDS):
+    _FAST_ENCODE[SensorFrame] = _encode_sensor_frame
+    _FAST_DECODE[SensorFrame] = _decode_sensor_frame
+if _layout_ok(MuscleCommand, _COMMAND_FIELDS):
+    _FAST_ENCODE[MuscleCommand] = _encode_muscle_command
+    _FAST_DECODE[MuscleCommand] = _decode_muscle_command

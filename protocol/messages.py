@@ -56,12 +56,27 @@ def wire(kind: str, default: Any = _REQUIRED) -> Any:
     return field(default=default, metadata={"wire": kind})
 
 
+_isfinite = math.isfinite
+
+
+def all_finite(arr: FloatArray) -> bool:
+    """Whether every element of a 1-D float array is finite.
+
+    For the short arrays of a tick (a few dozen muscles) a Python pass over ``tolist()`` is
+    several times cheaper than ``np.isfinite(arr).all()`` (two NumPy calls); long arrays use
+    NumPy. Same answer either way.
+    """
+    if arr.size <= 128:
+        return all(map(_isfinite, arr.tolist()))
+    return bool(np.isfinite(arr).all())
+
+
 def as_array(value: Any, name: str) -> FloatArray:
     """``value`` as a 1-D float64 array, refusing non-finite elements."""
     arr = np.asarray(value, dtype=np.float64)
     if arr.ndim != 1:
         raise ArrayLengthError(f"{name} must be 1-D, got shape {arr.shape}")
-    if not np.isfinite(arr).all():
+    if not all_finite(arr):
         raise NonFiniteError(f"{name} has non-finite values at {np.flatnonzero(~np.isfinite(arr)).tolist()}")
     return arr
 
