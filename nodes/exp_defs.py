@@ -17,7 +17,7 @@ from typing import Any
 
 # The limb the paper measured, by experiment.
 PAPER_LIMB = {"protective": "left_arm", "postural": "left_arm", "feedback": "left_arm",
-              "lift": "right_arm"}
+              "lift": "right_arm", "arcs": "left_arm"}
 
 
 @dataclass(frozen=True)
@@ -26,7 +26,7 @@ class Condition:
 
     name: str
     label: str
-    reflex: dict[str, float] | None  # ReflexParams fields, or None for "no reflex"
+    reflex: dict[str, float | bool] | None  # ReflexParams fields, or None for "no reflex"
 
 
 @dataclass(frozen=True)
@@ -116,9 +116,25 @@ def _lift(p: dict[str, float], limb: str) -> dict[str, Any]:
             "posture": {"left_arm": start, "right_arm": start}, "duration": duration}
 
 
-BUILDERS = {"protective": _protective, "postural": _postural, "feedback": _feedback, "lift": _lift}
+def _arcs(p: dict[str, float], limb: str) -> dict[str, Any]:
+    """The protective impacts, shortened (beyond the paper: the further arcs, docs/experiments_arcs.md)."""
+    built = _protective(p, limb)
+    built["scenario"]["scenario"]["name"] = "arcs"
+    return built
+
+
+BUILDERS = {"protective": _protective, "postural": _postural, "feedback": _feedback, "lift": _lift,
+            "arcs": _arcs}
 
 _IMPACT = {"impact_force": 100.0, "impact_duration": 0.03, "impact_distance": 0.20}
+
+#: The further arcs' settings in the ``arcs`` experiment (docs/experiments_arcs.md says why).
+#: Golgi: 130 N is above every static tension of the protective posture (#5 holds ~125 N) and
+#: below #9's impact peak (~160 N); 0.3 mm per N gives the full 10 mm at 163 N.
+ARCS_GOLGI: dict[str, float | bool] = {"golgi": True, "golgi_threshold": 130.0, "golgi_gain": 3e-4,
+                                       "golgi_relax": 0.010, "golgi_recovery": 0.3}
+ARCS_RECIP: dict[str, float | bool] = {"reciprocal": True, "recip_relax": 0.005, "recip_time": 0.5}
+ARCS_DELAYS: dict[str, float | bool] = {"stretch_delay": 0.02, "golgi_delay": 0.02, "recip_delay": 0.02}
 
 EXPERIMENTS: dict[str, Experiment] = {
     "protective": Experiment(
@@ -164,5 +180,18 @@ EXPERIMENTS: dict[str, Experiment] = {
                               {"c_prime": 15.0, "dl_stretch": 0.010, "dt_loose": 0.5})),
         paper={"none": {"max_tension": 234.0, "final_tension": 132.0},
                "reflex": {"max_tension": 257.0, "final_tension": 86.0}},
+    ),
+    "arcs": Experiment(
+        name="arcs", title="Beyond the paper: Golgi tendon reflex and reciprocal innervation on the "
+                           "protective impacts",
+        # Short (2 impacts, 0.6 s apart): a condition is ~2.5 s of sim time.
+        defaults={"elbow": -0.04, "shoulder_pitch": -1.57, "impacts": 2, "spacing": 0.6, "tail": 0.3,
+                  **_IMPACT},
+        conditions=(Condition("stretch", "stretch only (the paper's)", {}),
+                    Condition("golgi", "+ Golgi", dict(ARCS_GOLGI)),
+                    Condition("reciprocal", "+ reciprocal", dict(ARCS_RECIP)),
+                    Condition("all", "stretch + Golgi + reciprocal", {**ARCS_GOLGI, **ARCS_RECIP}),
+                    Condition("delayed", "all, 20 ms per arc",
+                              {**ARCS_GOLGI, **ARCS_RECIP, **ARCS_DELAYS})),
     ),
 }

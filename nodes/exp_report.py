@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from musclenet.nodes.exp_defs import EXPERIMENTS, PAPER_LIMB
+from musclenet.nodes.exp_defs import EXPERIMENTS, PAPER_LIMB, Experiment
 from musclenet.nodes.exp_metrics import elbow_index, muscle_index, smooth
 from musclenet.nodes.trace import load
 
@@ -16,7 +16,12 @@ TABLE_METRICS = {
     "postural": ("drift", "max_tension", "reflexes"),
     "feedback": ("peak_elbow_pitch", "t_conv", "reflexes"),
     "lift": ("max_tension", "final_tension", "angle_before", "angle_after", "reflexes"),
+    "arcs": ("max_elbow_pitch", "peak_tension", "cocontraction_mean", "cocontraction_peak", "reflexes",
+             "golgi", "reciprocal"),
 }
+
+#: Metrics that are counts (no paper column): per-muscle event counts.
+COUNT_METRICS = ("reflexes", "golgi", "reciprocal")
 
 
 def _cell(v: Any) -> str:
@@ -37,10 +42,14 @@ def write_table(results: dict[str, Any], path: Path) -> None:
         if name not in results:
             continue
         metrics = TABLE_METRICS[name]
+
+        def paired(m: str, exp: Experiment = exp) -> bool:  # a paper column next to ours?
+            return bool(exp.paper) and m not in COUNT_METRICS
+
         lines += [f"## {name}: {exp.title}", "",
-                  "| condition | " + " | ".join(f"{m} (ours)" + (" | paper" if m != "reflexes" else "")
+                  "| condition | " + " | ".join(f"{m} (ours)" + (" | paper" if paired(m) else "")
                                                for m in metrics) + " |",
-                  "|---|" + "|".join("---|---" if m != "reflexes" else "---" for m in metrics) + "|"]
+                  "|---|" + "|".join("---|---" if paired(m) else "---" for m in metrics) + "|"]
         for cond in exp.conditions:
             ours = results[name].get(cond.name)
             if ours is None:
@@ -49,7 +58,7 @@ def write_table(results: dict[str, Any], path: Path) -> None:
             cells = []
             for m in metrics:
                 cells.append(_cell(ours.get(m)))
-                if m != "reflexes":
+                if paired(m):
                     cells.append(_cell(paper.get(m)))
             lines.append(f"| {cond.name} ({cond.label}) | " + " | ".join(cells) + " |")
         lines.append("")

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from musclenet.nodes import exp_metrics
+from musclenet.nodes.arc_cli import limb_flags
 from musclenet.nodes.demo import default_deploy_dir
 from musclenet.nodes.exp_defs import EXPERIMENTS, PAPER_LIMB, Condition, Experiment
 from musclenet.nodes.launch_config import LaunchConfig
@@ -32,10 +33,7 @@ def limb_args(cond: Condition, limb: str) -> tuple[str, ...]:
     args: list[str] = ["--limb", limb]
     if cond.reflex is None:
         return (*args, "--no-reflex")
-    flags = {"c_prime": "--c-prime", "dl_stretch": "--dl-stretch", "dt_loose": "--dt-loose"}
-    for key, value in cond.reflex.items():
-        args += [flags[key], repr(float(value))]
-    return tuple(args)
+    return (*args, *limb_flags(cond.reflex))
 
 
 def plant_options(params: dict[str, float], posture: dict[str, list[float]],
