@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -74,6 +75,23 @@ class Node:
         with self._lock:
             return next((ln for ln in self.lines if text in ln.text), None)
 
+    def search(self, pattern: str) -> re.Match[str] | None:
+        with self._lock:
+            return next((m for ln in self.lines if (m := re.search(pattern, ln.text))), None)
+
+    def wait_match(self, pattern: str, timeout: float) -> re.Match[str]:
+        """Wait for a line matching the regular expression ``pattern`` (any line so far)."""
+        deadline = time.monotonic() + timeout
+        while (m := self.search(pattern)) is None:
+            if time.monotonic() > deadline or self.popen.poll() is not None:
+                self._reader.join(1.0)
+                if (m := self.search(pattern)) is not None:
+                    return m
+                raise AssertionError(f"{self.name}: no line matching {pattern!r} "
+                                     f"(rc {self.popen.poll()}):\n{self.output()}")
+            time.sleep(0.01)
+        return m
+
     def wait_line(self, text: str, timeout: float) -> Line:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
@@ -120,6 +138,7 @@ class Observer:
     opts: NetworkOptions
     events: list[tuple[int, NodeEvent]] = field(default_factory=list)
     frames: dict[str, list[tuple[int, int]]] = field(default_factory=dict)  # limb -> (recv, seq)
+    commands: dict[str, list[int]] = field(default_factory=dict)  # limb -> receive times
 
     def __post_init__(self) -> None:
         self.session = open_session(self.opts)
@@ -127,6 +146,8 @@ class Observer:
                                                        FifoChannel(100_000))
         self._frames = self.session.declare_subscriber(f"{ROOT}/{ROBOT}/*/sensors",
                                                        FifoChannel(1_000_000))
+        self._commands = self.session.declare_subscriber(f"{ROOT}/{ROBOT}/*/command",
+                                                         FifoChannel(1_000_000))
 
     def poll(self) -> None:
         while (s := self._events.try_recv()) is not None:
@@ -135,6 +156,8 @@ class Observer:
         while (s := self._frames.try_recv()) is not None:
             f = codec.decode(s.payload.to_bytes(), SensorFrame)
             self.frames.setdefault(f.limb, []).append((now, f.seq))
+        while (s := self._commands.try_recv()) is not None:
+            self.commands.setdefault(str(s.key_expr).split("/")[-2], []).append(now)
 
     def event(self, kind: str, pred: Callable[[NodeEvent], bool] = lambda e: True,
               after_ns: int = 0) -> NodeEvent | None:
@@ -164,14 +187,18 @@ class Observer:
         got = self.frames.get(limb)
         return got[-1][1] if got else -1
 
+    def commands_after(self, limb: str, wall_ns: int) -> int:
+        self.poll()
+        return sum(1 for t in self.commands.get(limb, []) if t >= wall_ns)
+
     def frames_after(self, limb: str, wall_ns: int) -> int:
         self.poll()
         return sum(1 for t, _ in self.frames.get(limb, []) if t >= wall_ns)
 
     def close(self) -> None:
         with contextlib.suppress(zenoh.ZError):
-            self._events.undeclare()
-            self._frames.undeclare()
+            for sub in (self._events, self._frames, self._commands):
+                sub.undeclare()
         self.session.close()
 
 
