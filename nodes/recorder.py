@@ -11,6 +11,12 @@ On SIGINT/SIGTERM or after ``--duration`` it drains the FIFO until it has been q
 ``--drain-quiet`` seconds, flushes, finalizes the .rrd, prints one line per stream
 (received, logged, malformed, seq gaps) and writes the same as JSON to
 ``recorder_stats.json`` next to the recording, closes the Zenoh session and exits 0.
+
+A recorder that is SIGKILLed (or loses power) leaves its open .rrd without the footer Rerun
+writes on close, and ``rerun rrd verify`` rejects it. With ``--segment S`` the recording is
+written as a series of files ``recording.0000.rrd``, ``recording.0001.rrd``, ... (one per S
+seconds of wall time, all with the same recording id, so the viewer merges them): every
+completed segment is finalized and verifies, and a crash loses at most the open one.
 """
 from __future__ import annotations
 
@@ -59,6 +65,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="Rerun recording id; give every process of a run the same id (default: new uuid4)")
     g.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S seconds of wall time (default: until SIGINT/SIGTERM)")
+    g.add_argument("--segment", type=float, default=0.0, metavar="S",
+                   help="write a new .rrd every S s of wall time (NAME.0000.rrd, NAME.0001.rrd, "
+                        "...): a killed recorder leaves every completed segment readable "
+                        "(default: 0, one file)")
     g.add_argument("--serve", action="store_true",
                    help="also serve the recording to live viewers over gRPC")
     g.add_argument("--bind", default="127.0.0.1",
@@ -163,6 +173,7 @@ class Recorder:
         self.max_batch = 0
         self.t_start = time.monotonic()
         self.first_sample: float | None = None
+        self.segments: list[Path] = []
         self.last_sample: float | None = None
 
     # ------------------------------------------------------------------ callbacks
@@ -272,9 +283,24 @@ class Recorder:
             if i % self.args.flush_every == self.args.flush_every - 1:
                 self.logger.flush(self.rec)
 
+    def next_segment(self, out: Path) -> Path:
+        """Finalize the open segment (if any) and start writing the next one."""
+        if self.segments:
+            self.logger.flush(self.rec)
+        path = segment_path(out, len(self.segments))
+        self.rec.set_sinks(rr.FileSink(str(path)))  # closing the old sink writes its footer
+        self.rec.send_blueprint(default_blueprint(self.robot, self.logger.plant_info))
+        if self.view is not None:
+            self.rec.log(f"{self.robot}/arms", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self.segments.append(path)
+        if len(self.segments) > 1:
+            print(f"recorder: {self.segments[-2]} complete; now writing {path}", flush=True)
+        return path
+
     def loop(self) -> None:
         """Record until stopped or ``--duration`` ran out."""
         a = self.args
+        next_segment = time.monotonic() + a.segment if a.segment > 0 else float("inf")
         flush_s = a.flush_ms / 1000.0
         next_flush = time.monotonic() + flush_s
         next_status = time.monotonic()
@@ -292,6 +318,9 @@ class Recorder:
             if now >= next_status:
                 self.publish_status()
                 next_status = now + 1.0
+            if now >= next_segment:
+                self.next_segment(a.out_path)
+                next_segment = now + a.segment
             if now >= end:
                 break
             if n == 0:
@@ -323,6 +352,7 @@ class Recorder:
         body = self.logger.stats.as_dict()
         busy = (self.last_sample - self.first_sample) if self.first_sample and self.last_sample else 0.0
         body.update({"recording": str(out), "recording_id": recording_id, "wall_s": round(wall, 3),
+                     "segments": [str(p) for p in self.segments],
                      "samples": self.samples,
                      "samples_per_s": round(self.samples / wall, 1) if wall > 0 else 0.0,
                      "first_to_last_sample_s": round(busy, 3),
@@ -334,9 +364,19 @@ class Recorder:
         return body
 
 
+def segment_path(out: Path, index: int) -> Path:
+    """``runs/x/recording.rrd`` -> ``runs/x/recording.0003.rrd`` for segment 3."""
+    return out.with_name(f"{out.stem}.{index:04d}{out.suffix}")
+
+
 def run(args: argparse.Namespace) -> int:
     """Record until SIGINT/SIGTERM or --duration; 0 on a clean finish, 1 if nothing could start."""
     out: Path = args.out or default_out()
+    args.out_path = out
+    if args.segment < 0 or (args.segment > 0 and args.serve):
+        print("musclenet record: error: --segment must be >= 0 and cannot be combined with "
+              "--serve (switching files restarts the viewer server)", file=sys.stderr)
+        return 2
     stats_path: Path = args.stats or out.with_name(STATS_FILE)
     recording_id = args.recording_id or str(uuid.uuid4())
     stop = threading.Event()
@@ -350,7 +390,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         rec = rr.RecordingStream("musclenet", recording_id=recording_id)
-        sinks: list[Any] = [rr.FileSink(str(out))]
+        sinks: list[Any] = [rr.FileSink(str(segment_path(out, 0) if args.segment > 0 else out))]
         if args.serve:
             server = rr.GrpcServerSink(bind_ip=args.bind, port=args.port)
             sinks.append(server)
@@ -366,8 +406,13 @@ def run(args: argparse.Namespace) -> int:
             return 1
         try:
             r = Recorder(args, session, rec, stop)
+            if args.segment > 0:
+                r.segments.append(segment_path(out, 0))
             r.fetcher.start()
-            print(f"recorder: recording {args.root}/{args.robot}/** to {out} (id {recording_id})", flush=True)
+            where = f"{segment_path(out, 0)} (a new segment every {args.segment:g} s)" \
+                if args.segment > 0 else str(out)
+            print(f"recorder: recording {args.root}/{args.robot}/** to {where} (id {recording_id})",
+                  flush=True)
             try:
                 r.wait_for_info()
                 r.loop()
