@@ -137,7 +137,8 @@ class Observer:
 
     opts: NetworkOptions
     events: list[tuple[int, NodeEvent]] = field(default_factory=list)
-    frames: dict[str, list[tuple[int, int]]] = field(default_factory=dict)  # limb -> (recv, seq)
+    #: limb -> (plant's stamp, seq, receive time as polled: poll often for a sharp value)
+    frames: dict[str, list[tuple[int, int, int]]] = field(default_factory=dict)
     commands: dict[str, list[int]] = field(default_factory=dict)  # limb -> receive times
 
     def __post_init__(self) -> None:
@@ -155,7 +156,7 @@ class Observer:
         now = time.time_ns()
         while (s := self._frames.try_recv()) is not None:
             f = codec.decode(s.payload.to_bytes(), SensorFrame)
-            self.frames.setdefault(f.limb, []).append((now, f.seq))
+            self.frames.setdefault(f.limb, []).append((f.stamp_ns, f.seq, now))
         while (s := self._commands.try_recv()) is not None:
             self.commands.setdefault(str(s.key_expr).split("/")[-2], []).append(now)
 
@@ -193,7 +194,7 @@ class Observer:
 
     def frames_after(self, limb: str, wall_ns: int) -> int:
         self.poll()
-        return sum(1 for t, _ in self.frames.get(limb, []) if t >= wall_ns)
+        return sum(1 for t, _, _ in self.frames.get(limb, []) if t >= wall_ns)
 
     def close(self) -> None:
         with contextlib.suppress(zenoh.ZError):
