@@ -19,6 +19,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "posture": ("musclenet.nodes.posture", "base references from postures, with 5 Hz joint-angle feedback"),
     "scenario": ("musclenet.nodes.scenario", "play a scenario file into the network and trace the run"),
     "experiment": ("musclenet.nodes.experiment", "rerun the paper's four experiments; table, figures, JSON"),
+    "tune": ("musclenet.nodes.tune", "search reflex parameters for an experiment metric (Optuna, resumable)"),
     "launch": ("musclenet.nodes.launch", "run the processes of a TOML launch file"),
     "router": ("musclenet.nodes.router", "a Zenoh router (no zenohd needed) until Ctrl-C"),
     "record": ("musclenet.nodes.recorder", "record every stream of a robot to Rerun (.rrd, live viewer)"),
