@@ -14,6 +14,7 @@ from musclenet.plant.driver import Driver
 BUILTIN: dict[str, str] = {
     "mujoco": "musclenet.plant.mujoco_driver:MujocoDriver",
     "mock": "musclenet.plant.mock_driver:MockDriver",
+    "replay": "musclenet.plant.replay_driver:ReplayDriver",
     "synthetic": "musclenet.plant.synthetic_driver:SyntheticDriver",
 }
 
