@@ -24,6 +24,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "router": ("musclenet.nodes.router", "a Zenoh router (no zenohd needed) until Ctrl-C"),
     "record": ("musclenet.nodes.recorder", "record every stream of a robot to Rerun (.rrd, live viewer)"),
     "bench": ("musclenet.nodes.bench", "measure the reflex loop (latency, lockstep speed, scaling) -> JSON"),
+    "conformance": ("musclenet.nodes.conformance", "check a running plant against the protocol"),
 }
 
 
