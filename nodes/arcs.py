@@ -65,6 +65,10 @@ class ArcSettings:
     def n_muscles(self) -> int:
         return self.stretch.n_muscles
 
+    def plain(self) -> bool:
+        """Only the stretch arc, undelayed: ``step`` may take the fast path."""
+        return not self.golgi.enabled and not self.recip.enabled and self.stretch_delay == 0.0
+
     @classmethod
     def from_params(cls, params: ReflexParams, n_muscles: int,
                     default_inhibition: tuple[tuple[int, ...], ...] = (),
@@ -98,6 +102,7 @@ class ArcState:
     stretch_line: DelayLine[SensorFrame] = DelayLine()
     golgi_line: DelayLine[SensorFrame] = DelayLine()
     recip_line: DelayLine[tuple[tuple[int, float], ...]] = DelayLine()
+    idle: bool = True  # no Golgi/reciprocal offset in force and every delay line empty
 
     @classmethod
     def initial(cls, n_muscles: int) -> ArcState:
@@ -162,6 +167,34 @@ def _result(state: ArcState, t: float, events: tuple[ArcEvent, ...], stale: bool
                      n_active=int(state.active(t).sum()), stale=stale)
 
 
+_ZEROS: dict[int, FloatArray] = {}
+
+
+def _zeros(n: int) -> FloatArray:
+    """A shared read-only zero vector (the idle arcs' parts on the fast path)."""
+    z = _ZEROS.get(n)
+    if z is None:
+        z = _ZEROS[n] = np.zeros(n)
+        z.flags.writeable = False
+    return z
+
+
+def _fast(state: ArcState, frame: SensorFrame, settings: ArcSettings) -> ArcResult:
+    """Only the stretch arc is on and nothing else is in force: ``reflex.step`` alone.
+
+    Gives exactly what the general path gives (the other parts are zeros), at the cost of the
+    bare stretch reflex.
+    """
+    r = reflex.step(state.stretch, frame, settings.stretch)
+    new = ArcState(seq=frame.seq, stretch=r.state, golgi=state.golgi, recip=state.recip, stretch_t=frame.t,
+                   golgi_t=state.golgi_t)
+    events = tuple(ArcEvent("stretch", tr.muscle_index, tr.delta, tr.contraction, tr.inhibited)
+                   for tr in r.triggers)
+    z = _zeros(settings.n_muscles)
+    return ArcResult(state=new, offsets=r.offsets, stretch=r.offsets, golgi=z, recip=z, events=events,
+                     n_active=int(r.state.active(frame.t).sum()))
+
+
 def step(state: ArcState, frame: SensorFrame, settings: ArcSettings) -> ArcResult:
     """Advance every arc of one limb by one sensor frame (order and rules: module doc)."""
     n = settings.n_muscles
@@ -170,6 +203,8 @@ def step(state: ArcState, frame: SensorFrame, settings: ArcSettings) -> ArcResul
     t = frame.t
     if frame.seq <= state.seq:
         return _result(state, t, (), stale=True)
+    if state.idle and settings.plain():
+        return _fast(state, frame, settings)
     events: list[ArcEvent] = []
 
     # 2. Golgi (skipped while it is off and nothing of it is in force or queued).
@@ -224,8 +259,12 @@ def step(state: ArcState, frame: SensorFrame, settings: ArcSettings) -> ArcResul
 
     new = ArcState(seq=frame.seq, stretch=stretch, golgi=golgi, recip=recip, stretch_t=stretch_t,
                    golgi_t=golgi_t, stretch_line=stretch_line, golgi_line=golgi_line,
-                   recip_line=recip_line)
-    return _result(new, t, tuple(events))
+                   recip_line=recip_line, idle=False)
+    result = _result(new, t, tuple(events))
+    if not (len(stretch_line) or len(golgi_line) or len(recip_line)
+            or result.golgi.any() or result.recip.any()):
+        result = replace(result, state=replace(new, idle=True))
+    return result
 
 
 def reference(base: FloatArray, offsets: FloatArray, length_min: Sequence[float],

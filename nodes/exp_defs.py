@@ -129,9 +129,10 @@ BUILDERS = {"protective": _protective, "postural": _postural, "feedback": _feedb
 _IMPACT = {"impact_force": 100.0, "impact_duration": 0.03, "impact_distance": 0.20}
 
 #: The further arcs' settings in the ``arcs`` experiment (docs/experiments_arcs.md says why).
-#: Golgi: 130 N is above every static tension of the protective posture (#5 holds ~125 N) and
-#: below #9's impact peak (~160 N); 0.3 mm per N gives the full 10 mm at 163 N.
-ARCS_GOLGI: dict[str, float | bool] = {"golgi": True, "golgi_threshold": 130.0, "golgi_gain": 3e-4,
+#: Golgi: 150 N is above every static tension of the protective posture (#5 holds ~125 N,
+#: #9 ~94 N) and above #9's tension when its stretch reflex triggers (~147 N), but below the
+#: ~161 N the reflex contraction then drives it to; 0.3 mm per N gives 3 mm at 160 N.
+ARCS_GOLGI: dict[str, float | bool] = {"golgi": True, "golgi_threshold": 150.0, "golgi_gain": 3e-4,
                                        "golgi_relax": 0.010, "golgi_recovery": 0.3}
 ARCS_RECIP: dict[str, float | bool] = {"reciprocal": True, "recip_relax": 0.005, "recip_time": 0.5}
 ARCS_DELAYS: dict[str, float | bool] = {"stretch_delay": 0.02, "golgi_delay": 0.02, "recip_delay": 0.02}

@@ -198,3 +198,24 @@ def test_out_of_range_arc_parameters_are_refused(field: str, value: float, match
 def test_new_fields_default_to_the_old_behaviour() -> None:
     p = ReflexParams(limb="left_arm")
     assert (p.golgi, p.reciprocal, p.stretch_delay, p.golgi_delay, p.recip_delay) == (False, False, 0, 0, 0)
+
+
+def test_general_path_equals_the_fast_path_when_the_other_arcs_stay_quiet() -> None:
+    rng = np.random.default_rng(5)
+    frames = [frame(k, rng.normal(40.0, 12.0, 3)) for k in range(300)]
+    plain = run(frames, settings(dt_loose=0.05))
+    noisy = settings(dt_loose=0.05, golgi=True, golgi_threshold=10_000.0, reciprocal=True, recip_relax=0.0)
+    assert not noisy.plain()
+    busy = run(frames, noisy)
+    for a, b in zip(plain, busy, strict=True):
+        assert np.array_equal(a.offsets, b.offsets) and a.events == b.events and a.n_active == b.n_active
+
+
+def test_back_to_the_fast_path_once_the_golgi_relaxation_is_over() -> None:
+    tensions = [[200.0, 20.0, 20.0]] + [[20.0, 20.0, 20.0]] * 20
+    s = settings(golgi=True, golgi_gain=0.0, golgi_recovery=0.01)
+    res = run([frame(k, f) for k, f in enumerate(tensions)], s)
+    assert not res[0].state.idle and res[5].state.idle  # 10 ms = 5 ticks
+    off = settings(golgi=False)
+    r = arcs.step(res[-1].state, frame(21, [60.0, 20.0, 20.0]), off)  # fast path: a stretch trigger
+    assert kinds(r) == [("stretch", 0)] and r.offsets.tolist() == [-DL, 0.0, 0.0]
