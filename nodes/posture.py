@@ -164,9 +164,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"[posture] serving {limbs}: base every {node.base_period} tick(s), feedback every "
               f"{node.feedback_period} tick(s), α={args.alpha}", flush=True)
         while not rt.stop:
-            for rx in targets.drain():
-                node.take_target(rx.payload, rx.key)
             rx = frames.get(timeout=0.05)
+            # take targets after the wait: one that came in while we blocked must count for
+            # this frame (the scenario sends them all before tick 0), or lockstep runs differ
+            for trx in targets.drain():
+                node.take_target(trx.payload, trx.key)
             if rx is not None:
                 frame = rt.decode_or_count(rx, SensorFrame, "sensors")
                 base = node.on_frame(frame) if frame is not None else None
