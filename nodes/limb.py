@@ -10,7 +10,8 @@ base reference + reflex offsets, plus a ``ReflexEvent`` per muscle an arc starts
   order, after the base reference the frame names (``base_seq``) has arrived.
 * realtime: the newest frame wins; frames that queued up behind a slow step are skipped and
   counted.
-* The base is the newest ``BaseReference``; before any arrives, the limb holds the reference
+* The base is the newest ``BaseReference`` (lockstep: the newest the plant had seen when it
+  published the frame, i.e. ``base_seq``); before any arrives, the limb holds the reference
   the plant applied when the limb first heard from it (the paper's "constant muscle length").
 * Parameters change at run time through ``params_set`` (taking effect at ``apply_seq``, or
   the next frame) and can be read with a get on ``params``; refused updates keep the old ones.
@@ -81,6 +82,7 @@ class Limb:
         self.plant: PlantInfo | None = None
         self.base: np.ndarray | None = None
         self.base_seq = -1
+        self.queued: list[BaseReference] = []  # valid bases not in use yet (lockstep: too new)
         self.counters = LimbCounters()
 
     # -- plant discovery --------------------------------------------------------------------
@@ -113,6 +115,7 @@ class Limb:
         self.settings = self._compile(self.params)
         self.state = arcs.ArcState.initial(info.n_muscles)
         self.base, self.base_seq = None, -1
+        self.queued = []
 
     def _compile(self, params: ReflexParams) -> arcs.ArcSettings:
         assert self.info is not None
@@ -127,7 +130,13 @@ class Limb:
         return self.plant is not None and self.plant.clock == "lockstep"
 
     # -- inputs -----------------------------------------------------------------------------
-    def take_base(self, rx: Received) -> None:
+    def take_base(self, rx: Received, upto: int | None = None) -> None:
+        """Validate a base and queue it; use the newest with seq <= ``upto`` (None: newest).
+
+        In lockstep ``upto`` is the frame's ``base_seq``: a base the plant had not seen when it
+        published the frame (posture may answer tick k before this limb reads frame k) waits
+        for the next frame, so the base a command uses never depends on message timing.
+        """
         base = self.rt.decode_or_count(rx, BaseReference, "base")
         if base is None or self.info is None:
             return
@@ -139,10 +148,18 @@ class Limb:
         except ProtocolError as exc:
             self.rt.bad_input("base", rx.key, exc)
             return
-        if base.seq < self.base_seq:
-            self.rt.bad_input("base", rx.key, f"out of order (seq {base.seq} < {self.base_seq})")
+        newest = self.queued[-1].seq if self.queued else self.base_seq
+        if base.seq < newest:
+            self.rt.bad_input("base", rx.key, f"out of order (seq {base.seq} < {newest})")
             return
-        self.base, self.base_seq = base.ref_length, base.seq
+        self.queued.append(base)
+        self.use_bases(upto)
+
+    def use_bases(self, upto: int | None = None) -> None:
+        """Adopt the newest queued base with seq <= ``upto`` (None: the newest of all)."""
+        while self.queued and (upto is None or self.queued[0].seq <= upto):
+            base = self.queued.pop(0)
+            self.base, self.base_seq = base.ref_length, base.seq
 
     def take_params(self, rx: Received) -> None:
         try:
@@ -224,6 +241,7 @@ class Limb:
     def wait_for_base(self, frame: SensorFrame, bases) -> None:
         """Lockstep: block until the base the plant saw before this frame has arrived here."""
         deadline = time.monotonic() + self.cfg.base_wait_s
+        self.use_bases(frame.base_seq)
         while self.base_seq < frame.base_seq and not self.rt.stop:
             rx = bases.get(timeout=max(0.0, deadline - time.monotonic()))
             if rx is None:
@@ -231,7 +249,7 @@ class Limb:
                               f"within {self.cfg.base_wait_s} s; using base {self.base_seq}", "warn",
                               seq=frame.seq, t=frame.t, limb=self.name)
                 return
-            self.take_base(rx)
+            self.take_base(rx, frame.base_seq)
 
     # -- main loop --------------------------------------------------------------------------
     def run(self) -> int:
@@ -283,8 +301,10 @@ class Limb:
                 continue
             if self.lockstep:
                 for brx in bases.drain():
-                    self.take_base(brx)
+                    self.take_base(brx, frame.base_seq)
                 self.wait_for_base(frame, bases)
+            for prx in param_sets.drain():  # one that came while we waited counts for this frame
+                self.take_params(prx)
             self.on_frame(frame)
             rt.maybe_status(frame.t)
         return 0
