@@ -294,13 +294,18 @@ class Plant:
         self._poll_registry(seq, t)
 
     def _watchdog(self, seq: int, t: float) -> None:
+        # on the plant's clock: sim time in lockstep (a tick whose answers took long in wall
+        # time must not change the run), the wall clock in realtime
+        lockstep = self.cfg.clock == "lockstep"
         now = time.monotonic()
         for ch in self.limbs.values():
-            if ch.got_command and not ch.held and now - ch.last_cmd_wall > self.cfg.watchdog_s:
+            if not ch.got_command or ch.held:
+                continue
+            silent = (seq - ch.last_seq) * self.dt if lockstep else now - ch.last_cmd_wall
+            if silent > self.cfg.watchdog_s:
                 self._hold(ch, "watchdog_hold", seq, t)
-                if self.cfg.clock == "realtime":  # lockstep decides by its deadlines
-                    self._controller_failed(f"{ch.name} sent no command for "
-                                            f"{now - ch.last_cmd_wall:.3f} s", seq, t)
+                if not lockstep:  # lockstep decides by its deadlines
+                    self._controller_failed(f"{ch.name} sent no command for {silent:.3f} s", seq, t)
 
     def _apply_disturbances(self, seq: int, t: float) -> None:
         for rx in self.requests.drain():
