@@ -347,7 +347,7 @@ class Plant:
                          (lb.name for lb in self.desc.limbs)})
             self.rt.announce()
             if not self._wait_for_nodes():
-                return 1
+                return 0 if self.rt.stop else 1  # stopped while waiting is a clean stop
             print(f"[plant] running {self.cfg.clock} at {self.desc.control_hz:g} Hz control, "
                   f"{self.desc.physics_hz:g} Hz physics, limbs {list(self.limbs)}", flush=True)
             seq, states = 0, first
