@@ -147,3 +147,24 @@ def test_acl_and_mtls_on_loopback(tmp_path: Path) -> None:
         for s in sessions:
             s.close()
         cl.close()
+
+
+def test_everything_the_project_opens_binds_to_loopback_by_default() -> None:
+    """Nodes, the router and the recorder's live-viewer server listen on 127.0.0.1 unless told
+    otherwise (Zenoh's own default would be every interface)."""
+    import argparse
+
+    from musclenet.nodes import recorder, router
+    from musclenet.protocol.session import listen_endpoints
+
+    assert listen_endpoints(NetworkOptions(mode="peer")) == ["tcp/127.0.0.1:0"]
+    assert listen_endpoints(NetworkOptions(mode="client")) == []
+    assert listen_endpoints(NetworkOptions(mode="router")) == [router.DEFAULT_LISTEN]
+    assert router.DEFAULT_LISTEN == "tcp/127.0.0.1:7447"
+    parser = argparse.ArgumentParser()
+    recorder.add_arguments(parser)
+    assert parser.parse_args(["--serve"]).bind == "127.0.0.1"
+    for name in ("router.json5", "plant.json5"):
+        assert "0.0.0.0" not in (SECURE / name).read_text()
+    multihost = REPO / "deploy" / "multihost"
+    assert "127.0.0.1:7447" in (multihost / "zenoh" / "router.json5").read_text()
