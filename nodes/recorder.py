@@ -48,6 +48,7 @@ from musclenet.protocol.session import add_network_arguments, network_options, o
 
 NODE = "recorder"
 STATS_FILE = "recorder_stats.json"
+DRAIN_MAX_S = 2.0  # longest drain on stop (the run may still be going)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -327,9 +328,12 @@ class Recorder:
                 time.sleep(0.001)
 
     def drain_and_finish(self) -> None:
-        """Take what is still queued or in flight, then flush everything to the sinks."""
+        """Take what is still queued or in flight, then flush everything to the sinks.
+
+        At most ``DRAIN_MAX_S``: a recorder stopped while the robot runs on never sees quiet."""
         quiet_since = time.monotonic()
-        while time.monotonic() - quiet_since < self.args.drain_quiet:
+        give_up = quiet_since + max(DRAIN_MAX_S, self.args.drain_quiet)
+        while time.monotonic() - quiet_since < self.args.drain_quiet and time.monotonic() < give_up:
             if self.drain_batch(5000):
                 quiet_since = time.monotonic()
                 self.logger.flush(self.rec)
