@@ -124,8 +124,9 @@ class Plant:
                 sensors_key=self.rt.key(limb.name, keys.SENSORS), target=ref.copy())
             self.rt.publisher(self.limbs[limb.name].sensors_key, realtime=True)
         assert self.rt.session is not None
-        self.commands = self.rt.inbox(f"{self.rt.opts.root}/{self.rt.opts.robot}/*/{keys.COMMAND}")
-        self.bases = self.rt.inbox(f"{self.rt.opts.root}/{self.rt.opts.robot}/*/{keys.BASE}")
+        # Commands and bases share one queue, so a wait wakes on whichever comes first.
+        robot = f"{self.rt.opts.root}/{self.rt.opts.robot}"
+        self.answers = self.rt.inbox(f"{robot}/*/{keys.COMMAND}", f"{robot}/*/{keys.BASE}")
         self.requests = self.rt.inbox(self.rt.key(keys.PLANT, keys.DISTURBANCE))
         self.registry = ControllerRegistry(self.rt.session, self.rt.opts.root, self.rt.opts.robot)
         self.registry.start()
@@ -233,36 +234,35 @@ class Plant:
         ch.base_seq = max(ch.base_seq, base.seq)
         return base
 
+    def _take_answer(self, rx: Received, seq: int, t: float, lockstep: bool) -> tuple[str, str] | None:
+        """Take a command or base; return the (stream, limb) answer it gives for tick ``seq``."""
+        if rx.key.endswith(f"/{keys.BASE}"):
+            base = self._take_base(rx, seq, t)
+            return ("base", base.limb) if base is not None and base.seq == seq else None
+        cmd = self._take_command(rx, seq, t, lockstep=lockstep)
+        return ("command", cmd.limb) if cmd is not None else None
+
+    def _owed(self, seq: int) -> set[tuple[str, str]]:
+        """Answers due for tick ``seq`` that this plant can receive (others are ignored)."""
+        return {a for a in self.registry.owed(seq)
+                if a[0] in ("command", "base") and a[1] in self.limbs}
+
     def _collect_lockstep(self, seq: int, t: float) -> None:
         self._poll_registry(seq, t)  # a controller that joined while nobody was owed owes this tick
-        due = self.registry.owed(seq)
+        due = self._owed(seq)
         deadline = time.monotonic() + self.cfg.deadline_s
         while due and not self.rt.stop:
-            got = False
-            for rx in self.commands.drain():
-                got = True
-                cmd = self._take_command(rx, seq, t, lockstep=True)
-                if cmd is not None:
-                    due.discard(("command", cmd.limb))
-            for rx in self.bases.drain():
-                got = True
-                base = self._take_base(rx, seq, t)
-                if base is not None and base.seq == seq:
-                    due.discard(("base", base.limb))
-            self._poll_registry(seq, t)
-            due &= self.registry.owed(seq)  # nodes that went away owe nothing
-            if not due:
-                break
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 self._missed(seq, t, due)
                 break
-            if not got:
-                rx = self.commands.get(timeout=min(remaining, 0.0005))
-                if rx is not None:
-                    cmd = self._take_command(rx, seq, t, lockstep=True)
-                    if cmd is not None:
-                        due.discard(("command", cmd.limb))
+            rx = self.answers.get(timeout=min(remaining, 0.05))
+            if rx is not None:
+                due.discard(self._take_answer(rx, seq, t, lockstep=True))  # type: ignore[arg-type]
+                for more in self.answers.drain():
+                    due.discard(self._take_answer(more, seq, t, lockstep=True))  # type: ignore[arg-type]
+            self._poll_registry(seq, t)
+            due &= self._owed(seq)  # nodes that went away owe nothing
         for node in self.registry.nodes.values():
             if node.owes(seq) and not (node.owes(seq) & due):
                 node.misses = 0
@@ -283,14 +283,12 @@ class Plant:
 
     def _collect_realtime(self, seq: int, t: float, wall_deadline: float) -> None:
         while not self.rt.stop:
-            for rx in self.bases.drain():
-                self._take_base(rx, seq, t)
             remaining = wall_deadline - time.monotonic()
             if remaining <= 0:
                 break
-            rx = self.commands.get(timeout=remaining)
+            rx = self.answers.get(timeout=remaining)
             if rx is not None:
-                self._take_command(rx, seq, t, lockstep=False)
+                self._take_answer(rx, seq, t, lockstep=False)
         self._poll_registry(seq, t)
 
     def _watchdog(self, seq: int, t: float) -> None:
