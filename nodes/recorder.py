@@ -40,6 +40,7 @@ from zenoh.handlers import FifoChannel
 from musclenet.nodes.arm_view import ArmView
 from musclenet.nodes.blueprint import default_blueprint
 from musclenet.nodes.rerun_log import RecordLogger
+from musclenet.nodes.runtime import OBSERVER_NICENESS, yield_cpu_to_control_loop
 from musclenet.nodes.stream_stats import StreamStats
 from musclenet.protocol import codec, keys
 from musclenet.protocol.errors import ProtocolError
@@ -52,6 +53,9 @@ DRAIN_MAX_S = 2.0  # longest drain on stop (the run may still be going)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--nice", type=int, default=OBSERVER_NICENESS,
+                        help="raise this observer's niceness so the plant and limbs get the CPU first "
+                             f"(default {OBSERVER_NICENESS}; 0 keeps it)")
     """Recording, live-viewer and batching options, plus the shared network flags."""
     parser.description = (
         "Record every stream of one robot ({root}/{robot}/**) to a Rerun .rrd file, "
@@ -375,6 +379,7 @@ def segment_path(out: Path, index: int) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     """Record until SIGINT/SIGTERM or --duration; 0 on a clean finish, 1 if nothing could start."""
+    yield_cpu_to_control_loop(args.nice)
     out: Path = args.out or default_out()
     args.out_path = out
     if args.segment < 0 or (args.segment > 0 and args.serve):

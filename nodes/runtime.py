@@ -10,6 +10,7 @@ thread-safe queue, so the main loop can block with a timeout instead of spinning
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import queue
 import signal
@@ -34,6 +35,20 @@ MSGPACK = zenoh.Encoding("application/msgpack")
 #: The GIL hand-off interval for node processes: Zenoh delivers samples on its own threads,
 #: and CPython's default 5 ms switch interval would add up to 5 ms to every hand-off.
 SWITCH_INTERVAL_S = 0.0002
+
+
+#: Niceness observers (recorder, scenario trace) give themselves by default: on 2 cores they
+#: would otherwise compete with the plant and the limbs, which are on every tick's critical
+#: path; observers only have to keep up on average (their queues absorb bursts).
+OBSERVER_NICENESS = 10
+
+
+def yield_cpu_to_control_loop(niceness: int) -> None:
+    """Raise this process's niceness by ``niceness`` (0: unchanged) so the scheduler prefers
+    the control loop's processes; a failure (e.g. no permission) is ignored."""
+    if niceness > 0:
+        with contextlib.suppress(OSError):
+            os.nice(niceness)
 
 
 @dataclass(frozen=True)
