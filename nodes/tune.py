@@ -134,6 +134,7 @@ class TuneConfig:
     overrides: dict[str, float] = field(default_factory=dict)  # experiment --set
     limb: str | None = None
     keep_recordings: bool = False
+    retries: int = 1  # a run whose launch failed (e.g. a process slow to stop) is run again
 
     @property
     def experiments(self) -> list[str]:
@@ -319,7 +320,7 @@ class Tuner:
             for exp_name in cfg.experiments:
                 exp = EXPERIMENTS[exp_name]
                 cond = Condition(name, f"tune {name}", dict(values))
-                metrics[exp_name] = self.runner(exp, cond, experiment_params(cfg, exp))
+                metrics[exp_name] = self._attempt(exp, cond, name)
         except (RuntimeError, ProtocolError, ValueError, KeyError, FileNotFoundError) as exc:
             trial.set_user_attr("error", str(exc))
             self.study.tell(trial, state=self.optuna.trial.TrialState.FAIL)
@@ -340,6 +341,17 @@ class Tuner:
             self.study.tell(trial, state=self.optuna.trial.TrialState.FAIL)
         else:
             self.study.tell(trial, value)
+
+    def _attempt(self, exp: Experiment, cond: Condition, name: str) -> dict[str, Any]:
+        """Run one experiment for a trial, again (up to ``retries`` times) if its launch fails."""
+        for attempt in range(self.cfg.retries + 1):
+            try:
+                return self.runner(exp, cond, experiment_params(self.cfg, exp))
+            except RuntimeError as exc:
+                if attempt == self.cfg.retries:
+                    raise
+                self.log(f"  {name}/{exp.name}: {exc}; running it again")
+        raise AssertionError("unreachable")  # pragma: no cover
 
     # -- results ------------------------------------------------------------------------------
     def feasible(self, trial: Any) -> bool:
@@ -424,6 +436,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the arm tested (default: the experiment's)")
     parser.add_argument("--launch", type=Path, default=None, help="launch file (default deploy/local.toml)")
     parser.add_argument("--keep-recordings", action="store_true", help="keep each trial's recording.rrd")
+    parser.add_argument("--retries", type=int, default=1,
+                        help="run a trial's experiment again this many times if its launch fails (default 1)")
 
 
 def _fixed(items: list[str]) -> dict[str, float | bool]:
@@ -456,7 +470,7 @@ def config_from_args(args: argparse.Namespace) -> TuneConfig:
     cfg = TuneConfig(objective=objective, direction="maximize" if args.maximize else "minimize",
                      constraints=constraints, space=space, fixed=fixed, trials=args.trials, seed=args.seed,
                      startup=args.startup, out=args.out, overrides=parse_sets(args.set), limb=args.limb,
-                     keep_recordings=args.keep_recordings)
+                     keep_recordings=args.keep_recordings, retries=max(0, args.retries))
     used = set(COMMON_DEFAULTS).union(*(EXPERIMENTS[e].defaults for e in cfg.experiments))
     unknown = set(cfg.overrides) - used
     if unknown:

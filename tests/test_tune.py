@@ -16,14 +16,19 @@ from musclenet.nodes.tune import Constraint, Target, TuneConfig, Tuner
 class FakeRunner:
     """A deterministic stand-in for the network: metrics are smooth functions of the params."""
 
-    def __init__(self, stop_at: int | None = None) -> None:
+    def __init__(self, stop_at: int | None = None, fail: tuple[int, ...] = ()) -> None:
         self.calls: list[dict[str, Any]] = []
         self.stop_at = stop_at
+        self.fail = fail
+        self.attempts = 0
 
     def __call__(self, exp: Experiment, cond: Condition, params: dict[str, float]) -> dict[str, Any]:
         assert cond.reflex is not None
         if self.stop_at is not None and len(self.calls) == self.stop_at:
             raise KeyboardInterrupt
+        self.attempts += 1
+        if self.attempts in self.fail:
+            raise RuntimeError("the launch failed (a process did not stop)")
         self.calls.append(dict(cond.reflex))
         p = cond.reflex
         return {"drift": (float(p["c_prime"]) - 15.0) ** 2 / 1000 + float(p["dt_loose"]) * 1e-3,
@@ -81,6 +86,14 @@ def test_an_interrupted_trial_is_run_again(tmp_path: Path) -> None:
     assert broken.calls + rest.calls == straight.calls
     states = [t["state"] for t in json.loads((tmp_path / "a" / "trials.json").read_text())["trials"]]
     assert states.count("COMPLETE") == 4 and states.count("FAIL") == 1
+
+
+def test_a_failed_launch_is_retried_then_counted_as_failed(tmp_path: Path) -> None:
+    runner = FakeRunner(fail=(2, 4, 5))  # trial 1: fails once, retried; trial 2: fails twice
+    assert Tuner(config(tmp_path, 3), runner, log=quiet).run() == 0
+    rows = json.loads((tmp_path / "trials.json").read_text())["trials"]
+    assert [r["state"] for r in rows] == ["COMPLETE", "COMPLETE", "FAIL"]
+    assert "the launch failed" in rows[2]["error"]
 
 
 def test_a_different_study_in_the_same_directory_is_refused(tmp_path: Path) -> None:
