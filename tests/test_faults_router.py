@@ -4,8 +4,8 @@ Real processes on loopback, realtime clock (the plant does not wait for anyone):
 plant (mock driver), both limbs, and the test's own client session. The router is killed
 and, 0.5 s later, started again on the same port. The clients reconnect by themselves: the
 plant kept ticking through the outage (its seq jumped on), sensor frames and commands
-resume, the plant saw the limbs go and come back, and the limbs saw the plant go and come
-back (``plant_lost`` / ``plant_back``).
+resume, the plant saw the limbs go and come back, and a limb that saw the plant go
+(``plant_lost``; usually, not always) found it again (``plant_back``).
 """
 from __future__ import annotations
 
@@ -56,8 +56,9 @@ def test_clients_reconnect_after_a_router_restart() -> None:
         assert obs.commands_after("right_arm", t_up) > 50, cl.dump()
         # the plant ticked on through the outage
         assert obs.last_seq("left_arm") > seq_before + 200
-        for limb in limbs:
-            limb.wait_line("plant_back", 10)
+        for limb in limbs:  # a limb that saw the plant go (not always: a race) saw it come back
+            if limb.find("plant_lost") is not None:
+                limb.wait_line("plant_back", 10)
         assert "controller_lost" in plant.output() and plant.popen.poll() is None
         assert plant.stop() == 0, plant.output()
     finally:
