@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import queue
 import signal
 import sys
@@ -44,7 +45,7 @@ from musclenet.nodes.runtime import OBSERVER_NICENESS, yield_cpu_to_control_loop
 from musclenet.nodes.stream_stats import StreamStats
 from musclenet.protocol import codec, keys
 from musclenet.protocol.errors import ProtocolError
-from musclenet.protocol.messages import NodeStatus, PlantInfo, ReflexParams
+from musclenet.protocol.messages import NodeInfo, NodeStatus, PlantInfo, ReflexParams
 from musclenet.protocol.session import add_network_arguments, network_options, open_session
 
 NODE = "recorder"
@@ -171,6 +172,11 @@ class Recorder:
                                                     encoding=zenoh.Encoding("application/msgpack"),
                                                     congestion_control=zenoh.CongestionControl.DROP,
                                                     allowed_destination=zenoh.Locality.REMOTE)
+        # Our info (answers nothing: the plant must not wait for us) before our token, so a
+        # plant that finds the token gets an answer at once instead of a query timeout.
+        info = codec.encode(NodeInfo(kind=NODE, name=NODE, pid=os.getpid()))
+        self.info_q = session.declare_queryable(keys.key(self.root, self.robot, NODE, keys.INFO),
+                                                lambda q: q.reply(q.key_expr, info))
         self.token = session.liveliness().declare_token(
             keys.liveliness_key(self.root, self.robot, NODE, NODE))
         self.fetcher = _InfoFetcher(session, self.root, self.robot, self.stop)
