@@ -28,6 +28,12 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+#: Long-running network nodes: they take SIGINT/SIGTERM synchronously (see
+#: ``stop_signals.py``). Commands that start child processes are not among them,
+#: since children would inherit the blocked signals.
+NODE_COMMANDS = frozenset({"plant", "limb", "posture", "scenario", "record", "router"})
+
+
 def _top_parser() -> argparse.ArgumentParser:
     lines = "\n".join(f"  {name:<12} {help_}" for name, (_, help_) in SUBCOMMANDS.items())
     parser = argparse.ArgumentParser(
@@ -49,6 +55,10 @@ def main(argv: list[str] | None = None) -> int:
         top.print_help()
         return 0 if args.command is None and not argv else 2
     name, rest = argv[0], argv[1:]
+    if name in NODE_COMMANDS:
+        from musclenet.nodes.stop_signals import block_stop_signals  # stdlib only
+
+        block_stop_signals()
     module_name, help_ = SUBCOMMANDS[name]
     module = importlib.import_module(module_name)
     parser = argparse.ArgumentParser(prog=f"musclenet {name}", description=help_)

@@ -25,13 +25,11 @@ import contextlib
 import json
 import os
 import queue
-import signal
 import sys
 import threading
 import time
 import uuid
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import rerun as rr
@@ -42,6 +40,7 @@ from musclenet.nodes.arm_view import ArmView
 from musclenet.nodes.blueprint import default_blueprint
 from musclenet.nodes.rerun_log import RecordLogger
 from musclenet.nodes.runtime import OBSERVER_NICENESS, yield_cpu_to_control_loop
+from musclenet.nodes.stop_signals import on_stop_signal
 from musclenet.nodes.stream_stats import StreamStats
 from musclenet.protocol import codec, keys
 from musclenet.protocol.errors import ProtocolError
@@ -397,51 +396,47 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     got: list[str] = []
 
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        got.append(signal.Signals(signum).name)
+    def on_signal(name: str) -> None:
+        got.append(name)
         stop.set()
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    on_stop_signal(on_signal)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream("musclenet", recording_id=recording_id)
+    sinks: list[Any] = [rr.FileSink(str(segment_path(out, 0) if args.segment > 0 else out))]
+    if args.serve:
+        server = rr.GrpcServerSink(bind_ip=args.bind, port=args.port)
+        sinks.append(server)
+    rec.set_sinks(*sinks)
+    rec.send_blueprint(default_blueprint(args.robot))
+    if args.serve:
+        print(f"recorder: live viewer: rerun {server.uri}", flush=True)
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        rec = rr.RecordingStream("musclenet", recording_id=recording_id)
-        sinks: list[Any] = [rr.FileSink(str(segment_path(out, 0) if args.segment > 0 else out))]
-        if args.serve:
-            server = rr.GrpcServerSink(bind_ip=args.bind, port=args.port)
-            sinks.append(server)
-        rec.set_sinks(*sinks)
-        rec.send_blueprint(default_blueprint(args.robot))
-        if args.serve:
-            print(f"recorder: live viewer: rerun {server.uri}", flush=True)
-        try:
-            session = open_session(network_options(args))
-        except (zenoh.ZError, FileNotFoundError, ValueError) as e:
-            print(f"musclenet record: error: cannot join the Zenoh network: {e}", file=sys.stderr)
-            rec.disconnect()
-            return 1
-        try:
-            r = Recorder(args, session, rec, stop)
-            if args.segment > 0:
-                r.segments.append(segment_path(out, 0))
-            r.fetcher.start()
-            where = f"{segment_path(out, 0)} (a new segment every {args.segment:g} s)" \
-                if args.segment > 0 else str(out)
-            print(f"recorder: recording {args.root}/{args.robot}/** to {where} (id {recording_id})",
-                  flush=True)
-            try:
-                r.wait_for_info()
-                r.loop()
-                r.drain_and_finish()
-            finally:
-                r.close()
-        finally:
-            session.close()
-        rec.flush(timeout_sec=30.0)
+        session = open_session(network_options(args))
+    except (zenoh.ZError, FileNotFoundError, ValueError) as e:
+        print(f"musclenet record: error: cannot join the Zenoh network: {e}", file=sys.stderr)
         rec.disconnect()
-        body = r.report(out, stats_path, recording_id)
+        return 1
+    try:
+        r = Recorder(args, session, rec, stop)
+        if args.segment > 0:
+            r.segments.append(segment_path(out, 0))
+        r.fetcher.start()
+        where = f"{segment_path(out, 0)} (a new segment every {args.segment:g} s)" \
+            if args.segment > 0 else str(out)
+        print(f"recorder: recording {args.root}/{args.robot}/** to {where} (id {recording_id})",
+              flush=True)
+        try:
+            r.wait_for_info()
+            r.loop()
+            r.drain_and_finish()
+        finally:
+            r.close()
     finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
+        session.close()
+    rec.flush(timeout_sec=30.0)
+    rec.disconnect()
+    body = r.report(out, stats_path, recording_id)
     print(r.logger.stats.table(), flush=True)
     print(f"recorder: stopped ({got[0] if got else 'done'}); {body['samples']} samples in "
           f"{body['wall_s']:.1f} s; stats in {stats_path}", flush=True)

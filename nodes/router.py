@@ -8,13 +8,12 @@ override it.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
-from types import FrameType
 
 import zenoh
 
+from musclenet.nodes.stop_signals import on_stop_signal
 from musclenet.protocol.session import DEFAULT_LISTEN as _DEFAULTS
 from musclenet.protocol.session import (
     add_network_arguments,
@@ -41,30 +40,26 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     received: list[str] = []
 
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        received.append(signal.Signals(signum).name)
+    def on_signal(name: str) -> None:
+        received.append(name)
         stop.set()
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    on_stop_signal(on_signal)
+    opts = network_options(args)
     try:
-        opts = network_options(args)
-        try:
-            listen = ", ".join(listen_endpoints(opts))
-            session = open_session(opts)
-        except (zenoh.ZError, FileNotFoundError, ValueError) as e:
-            print(f"musclenet router: error: cannot open a router on "
-                  f"{', '.join(args.listen) or 'its configured endpoints'}: {e}", file=sys.stderr)
-            return 1
-        try:
-            connect = f", connecting to {', '.join(args.connect)}" if args.connect else ""
-            print(f"router listening on {listen}{connect} "
-                  f"(zid {session.zid()})", flush=True)
-            while not stop.wait(0.5):
-                pass
-        finally:
-            session.close()
+        listen = ", ".join(listen_endpoints(opts))
+        session = open_session(opts)
+    except (zenoh.ZError, FileNotFoundError, ValueError) as e:
+        print(f"musclenet router: error: cannot open a router on "
+              f"{', '.join(args.listen) or 'its configured endpoints'}: {e}", file=sys.stderr)
+        return 1
+    try:
+        connect = f", connecting to {', '.join(args.connect)}" if args.connect else ""
+        print(f"router listening on {listen}{connect} "
+              f"(zid {session.zid()})", flush=True)
+        while not stop.wait(0.5):
+            pass
     finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
+        session.close()
     print(f"router stopped ({received[0] if received else 'done'})", flush=True)
     return 0

@@ -13,7 +13,6 @@ from __future__ import annotations
 import contextlib
 import os
 import queue
-import signal
 import sys
 import threading
 import time
@@ -21,10 +20,10 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import version
-from types import FrameType
 
 import zenoh
 
+from musclenet.nodes.stop_signals import on_stop_signal
 from musclenet.protocol import keys
 from musclenet.protocol.codec import decode, encode
 from musclenet.protocol.errors import ProtocolError
@@ -109,14 +108,17 @@ class StopFlag:
     def __init__(self) -> None:
         self._event = threading.Event()
         self.signal_name = ""
+        self._installed = False
 
     def install(self) -> None:
-        """Route SIGINT and SIGTERM here (main thread only)."""
-        signal.signal(signal.SIGINT, self._handler)
-        signal.signal(signal.SIGTERM, self._handler)
+        """Route SIGINT and SIGTERM here (once; from the main thread)."""
+        if not self._installed:
+            self._installed = True
+            on_stop_signal(self._trip)
 
-    def _handler(self, signum: int, _frame: FrameType | None) -> None:
-        self.signal_name = signal.Signals(signum).name
+    def _trip(self, name: str) -> None:
+        if not self._event.is_set():
+            self.signal_name = name
         self._event.set()
 
     def set(self) -> None:
@@ -153,6 +155,7 @@ class NodeRuntime:
     # -- lifecycle --------------------------------------------------------------------------
     def __enter__(self) -> NodeRuntime:
         sys.setswitchinterval(SWITCH_INTERVAL_S)
+        self.stop.install()  # before the session: its threads must not be the ones told
         self.session = open_session(self.opts)
         return self
 
