@@ -114,3 +114,24 @@ class Driver(abc.ABC):
     def disturb(self, request: Disturbance) -> None:
         """Apply a disturbance at the current time; default: not supported."""
         raise DisturbanceNotSupported(f"{type(self).__name__} cannot apply {request.kind!r}")
+
+
+class DescribedDriver(Driver):
+    """A driver whose description is fixed when it is built and whose lifecycle is a flag.
+
+    Subclasses set ``self._desc`` in ``__init__``; ``describe`` returns it and
+    ``activate``/``deactivate`` switch ``self._active`` (False until activated), which their
+    ``read``/``write`` check.
+    """
+
+    _desc: RobotDescription
+    _active: bool = False
+
+    def describe(self) -> RobotDescription:
+        return self._desc
+
+    def activate(self) -> None:
+        self._active = True
+
+    def deactivate(self) -> None:
+        self._active = False

@@ -16,7 +16,7 @@ import numpy as np
 
 from musclenet.plant import mjcf_gen, muscle_table
 from musclenet.plant.driver import (
-    Driver,
+    DescribedDriver,
     DriverError,
     FloatArray,
     LimbDescription,
@@ -52,7 +52,7 @@ class _Step:
     delta: float
 
 
-class MockDriver(Driver):
+class MockDriver(DescribedDriver):
     """Mirrors commands to states; see module docstring."""
 
     def __init__(self, config: MockConfig | None = None) -> None:
@@ -108,15 +108,6 @@ class MockDriver(Driver):
         self._q = {limb: np.array([0.0, 0.0, 0.0, -1.57, 0.0]) for limb in LIMBS}
         self._rng = np.random.default_rng(self.cfg.seed)
         self._t = 0.0
-        self._active = False
-
-    def describe(self) -> RobotDescription:
-        return self._desc
-
-    def activate(self) -> None:
-        self._active = True
-
-    def deactivate(self) -> None:
         self._active = False
 
     def add_tension_step(self, t: float, limb: str, muscle_index: int, delta: float) -> None:

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from musclenet.plant.driver import (
-    Driver,
+    DescribedDriver,
     DriverError,
     FloatArray,
     LimbDescription,
@@ -268,7 +268,7 @@ class _Log:
     ref: list[FloatArray] = field(default_factory=list)
 
 
-class ReplayDriver(Driver):
+class ReplayDriver(DescribedDriver):
     """Plays ``recording`` back tick by tick; keeps the references written (see module docstring)."""
 
     def __init__(self, recording: Recording, *, loop: bool = False, describe: str = "auto",
@@ -311,15 +311,6 @@ class ReplayDriver(Driver):
         return cls(rec, loop=opts.get("loop") == "1", describe=opts.get("describe", "auto"), out=out)
 
     # -- Driver -----------------------------------------------------------------------------
-    def describe(self) -> RobotDescription:
-        return self._desc
-
-    def activate(self) -> None:
-        self._active = True
-
-    def deactivate(self) -> None:
-        self._active = False
-
     def close(self) -> None:
         self._active = False
         if any(log.seq for log in self._logs.values()):

@@ -17,7 +17,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from musclenet.plant.driver import (
-    Driver,
+    DescribedDriver,
     DriverError,
     FloatArray,
     LimbDescription,
@@ -50,7 +50,7 @@ def limb_names(n: int) -> tuple[str, ...]:
     return ("left_arm", "right_arm") if n == 2 else tuple(f"limb{i}" for i in range(n))
 
 
-class SyntheticDriver(Driver):
+class SyntheticDriver(DescribedDriver):
     """See the module docstring."""
 
     def __init__(self, config: SyntheticConfig | None = None) -> None:
@@ -83,15 +83,6 @@ class SyntheticDriver(Driver):
                 raise ValueError(f"SyntheticDriver: unknown option {key!r} (known: {sorted(kinds)})")
             kw[key] = int(value) if kinds[key] in ("int", int) else float(value)
         return cls(SyntheticConfig(**kw))  # type: ignore[arg-type]
-
-    def describe(self) -> RobotDescription:
-        return self._desc
-
-    def activate(self) -> None:
-        self._active = True
-
-    def deactivate(self) -> None:
-        self._active = False
 
     def jump_tick(self, seq: int) -> bool:
         """Whether the frame of tick ``seq`` carries a tension jump."""
