@@ -194,14 +194,20 @@ class NodeRuntime:
     def key(self, segment: str, stream: str) -> str:
         return keys.key(self.opts.root, self.opts.robot, segment, stream)
 
-    def publisher(self, key_expr: str, realtime: bool = False) -> zenoh.Publisher:
-        """A (cached) msgpack publisher; ``realtime``: REAL_TIME priority, BLOCK on congestion."""
+    def publisher(self, key_expr: str, realtime: bool = False, drop: bool = False) -> zenoh.Publisher:
+        """A (cached: the first call's options stay) msgpack publisher.
+
+        ``realtime``: REAL_TIME priority, sent at once (express). Congestion: BLOCK, or with
+        ``drop`` DROP — a put then never waits for a subscriber that stopped reading (a
+        frozen process's full socket would otherwise stall the publisher's loop).
+        """
         pub = self._publishers.get(key_expr)
         if pub is None:
             assert self.session is not None
+            congestion = zenoh.CongestionControl.DROP if drop else zenoh.CongestionControl.BLOCK
             if realtime:
                 pub = self.session.declare_publisher(
-                    key_expr, encoding=MSGPACK, congestion_control=zenoh.CongestionControl.BLOCK,
+                    key_expr, encoding=MSGPACK, congestion_control=congestion,
                     priority=zenoh.Priority.REAL_TIME, express=True)
             else:
                 pub = self.session.declare_publisher(

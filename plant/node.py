@@ -122,7 +122,12 @@ class Plant:
             self.limbs[limb.name] = LimbChannel(
                 name=limb.name, gate=CommandGate(limb, self.dt, ref.copy()),
                 sensors_key=self.rt.key(limb.name, keys.SENSORS), target=ref.copy())
-            self.rt.publisher(self.limbs[limb.name].sensors_key, realtime=True)
+            # Realtime: a frozen subscriber (a SIGSTOPped limb) must not stall the tick loop on a
+            # full socket, and a frame nobody could take in time is worthless anyway (newest
+            # wins): DROP. Lockstep keeps BLOCK: no frame may be lost there, and a frozen
+            # controller is caught by the tick deadline.
+            self.rt.publisher(self.limbs[limb.name].sensors_key, realtime=True,
+                              drop=self.cfg.clock == "realtime")
         assert self.rt.session is not None
         # Commands and bases share one queue, so a wait wakes on whichever comes first.
         robot = f"{self.rt.opts.root}/{self.rt.opts.robot}"
