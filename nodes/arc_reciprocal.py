@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from musclenet.nodes.reflex import TIME_EPS, BoolArray, FloatArray
+from musclenet.nodes.reflex import TIME_EPS, BoolArray, FloatArray, index_matrix
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,16 +36,8 @@ class RecipSettings:
     def from_rows(cls, rows: Sequence[Sequence[int]], n_muscles: int, enabled: bool = False,
                   relax: float = 0.005, time: float = 0.5) -> RecipSettings:
         """From per-muscle antagonist index lists (``LimbInfo.antagonists``; empty = none)."""
-        if rows and len(rows) != n_muscles:
-            raise ValueError(f"antagonist map has {len(rows)} rows for {n_muscles} muscles")
-        matrix = np.zeros((n_muscles, n_muscles), dtype=bool)
-        for i, row in enumerate(rows):
-            for j in row:
-                if not 0 <= j < n_muscles:
-                    raise ValueError(f"antagonists[{i}] names muscle index {j} outside 0..{n_muscles - 1}")
-                if j != i:
-                    matrix[i, j] = True
-        return cls(antagonists=matrix, enabled=enabled, relax=relax, time=time)
+        return cls(antagonists=index_matrix(rows, n_muscles, "antagonist"), enabled=enabled,
+                   relax=relax, time=time)
 
 
 @dataclass(frozen=True, eq=False)

@@ -26,6 +26,7 @@ Behaviour (Kawaharazuka et al., Sec. III-A), per muscle i, at tick k:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,6 +57,25 @@ def stretch_estimate(length: FloatArray, tension: FloatArray, spring_k: float,
     return length + np.log1p(np.maximum(tension, 0.0) / spring_f0) / spring_k
 
 
+def index_matrix(rows: Sequence[Sequence[int]], n_muscles: int, what: str) -> BoolArray:
+    """Per-muscle index lists (``LimbInfo.inhibition``/``antagonists``) as an n×n matrix.
+
+    ``matrix[i, j]`` is True when row i names muscle j (a muscle never names itself); empty
+    ``rows`` give an all-False matrix. Raises ``ValueError`` naming ``what`` for a wrong row
+    count or an index outside the limb.
+    """
+    if rows and len(rows) != n_muscles:
+        raise ValueError(f"{what} map has {len(rows)} rows for {n_muscles} muscles")
+    matrix = np.zeros((n_muscles, n_muscles), dtype=bool)
+    for i, row in enumerate(rows):
+        for j in row:
+            if not 0 <= j < n_muscles:
+                raise ValueError(f"{what}[{i}] names muscle index {j} outside 0..{n_muscles - 1}")
+            if j != i:
+                matrix[i, j] = True
+    return matrix
+
+
 @dataclass(frozen=True, eq=False)
 class ReflexSettings:
     """Parameters in the form the core uses (inhibition as an n×n boolean matrix)."""
@@ -81,16 +101,7 @@ class ReflexSettings:
         ``params.inhibition`` wins over ``default_inhibition`` (the limb's muscle table) when
         it is non-empty.
         """
-        rows = params.inhibition or default_inhibition
-        if rows and len(rows) != n_muscles:
-            raise ValueError(f"inhibition map has {len(rows)} rows for {n_muscles} muscles")
-        inhibits = np.zeros((n_muscles, n_muscles), dtype=bool)
-        for i, row in enumerate(rows):
-            for j in row:
-                if not 0 <= j < n_muscles:
-                    raise ValueError(f"inhibition[{i}] names muscle index {j} outside 0..{n_muscles - 1}")
-                if j != i:
-                    inhibits[i, j] = True
+        inhibits = index_matrix(params.inhibition or default_inhibition, n_muscles, "inhibition")
         return cls(n_muscles=n_muscles, c_prime=params.c_prime, dl_stretch=params.dl_stretch,
                    dt_loose=params.dt_loose, enabled=params.enabled, retrigger=params.retrigger,
                    trigger=params.trigger, c_velocity=params.c_velocity, inhibits=inhibits,
