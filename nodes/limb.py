@@ -257,7 +257,7 @@ class Limb:
         self.command_key = rt.key(self.name, keys.COMMAND)
         self.reflex_key = rt.key(self.name, keys.REFLEX)
         rt.publisher(self.command_key, realtime=True)
-        frames = rt.inbox(rt.key(self.name, keys.SENSORS))
+        frames = rt.channel_inbox(rt.key(self.name, keys.SENSORS))  # the hot path
         bases = rt.inbox(rt.key(self.name, keys.BASE))
         param_sets = rt.inbox(rt.key(self.name, keys.PARAMS_SET))
         assert rt.session is not None
@@ -283,9 +283,6 @@ class Limb:
                     if not self.connect_plant():
                         return 0 if rt.stop else 1
                     rt.event("plant_back", "the plant is back; reflex state reset", limb=self.name)
-            if not self.lockstep:
-                for rx in bases.drain():
-                    self.take_base(rx)
             rx = frames.get(timeout=0.05)
             if rx is None:
                 rt.maybe_status()
@@ -296,6 +293,8 @@ class Limb:
                     self.counters.skipped += len(newer)
                     rt.counters["skipped_frames"] += len(newer)
                     rx = newer[-1]
+                for brx in bases.drain():  # the newest base, including one that came while we waited
+                    self.take_base(brx)
             frame = self.parse_frame(rx)
             if frame is None:
                 continue

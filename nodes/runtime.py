@@ -7,6 +7,8 @@ context manager and always closes the session (a Zenoh session left open hangs t
 
 ``Inbox`` hands samples from Zenoh's callback thread to the node's main loop through a
 thread-safe queue, so the main loop can block with a timeout instead of spinning.
+``ChannelInbox`` is the fast path for a loop's hot input: the main thread itself blocks in
+the subscription's FIFO, with no Python callback thread in between.
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ from dataclasses import dataclass
 from importlib.metadata import version
 
 import zenoh
+from zenoh.handlers import RingChannel
 
 from musclenet.nodes.stop_signals import on_stop_signal
 from musclenet.protocol import keys
@@ -66,13 +69,16 @@ class Inbox:
     ``b"DELETE"`` (token gone).
     """
 
-    def __init__(self, key_expr: str) -> None:
+    def __init__(self, key_expr: str, wakes: ChannelInbox | None = None) -> None:
         self._queue: queue.SimpleQueue[Received] = queue.SimpleQueue()
         self.key_expr = key_expr
         self._subs: list[zenoh.Subscriber] = []
+        self._wakes = wakes
 
     def on_sample(self, sample: zenoh.Sample) -> None:
         self._queue.put(Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+        if self._wakes is not None:
+            self._wakes.wake()
 
     def on_token(self, sample: zenoh.Sample) -> None:
         kind = b"DELETE" if sample.kind == zenoh.SampleKind.DELETE else b"PUT"
@@ -102,6 +108,114 @@ class Inbox:
         self._subs = []
 
 
+#: attachments of the session-local samples that wake a ChannelInbox's blocked ``recv()``
+_TICK, _WAKE = b"musclenet-tick", b"musclenet-wake"
+
+
+class ChannelInbox:
+    """Samples of one key expression, received by the main thread itself.
+
+    The main thread blocks in the subscription's ``FifoChannel.recv()``, so Zenoh's receive
+    thread hands a sample straight to it. The callback path (``Inbox``) costs one more
+    thread wake-up and a GIL hand-over per sample (a Python thread runs the callback, which
+    then wakes the main thread); see docs/performance.md for what that bought.
+
+    ``recv()`` has no timeout, so the inbox wakes itself with session-local samples (never
+    sent on the network) on ``wake_key``, which must match ``key_expr``: a ticker thread puts
+    one every ``tick_s`` (the resolution of ``get``'s timeout), and ``wake()`` puts one at
+    once (the node's stop flag calls it; so may another inbox's callback). Both put only
+    while a ``get`` is waiting, so wake-ups never pile up in an inbox nobody reads.
+
+    The channel is a ``RingChannel``: a put into it never blocks. (A put into a full
+    ``FifoChannel`` parks the putting thread inside Zenoh's routing, and the session's other
+    operations then wait for it: a node that stopped reading one inbox hung whole.) When
+    ``capacity`` samples are queued the oldest is dropped; ``drain`` callers see the gap in
+    sequence numbers, and lockstep never has more than a few samples outstanding.
+    """
+
+    def __init__(self, session: zenoh.Session, key_expr: str, wake_key: str | None = None,
+                 capacity: int = 4096, tick_s: float = 0.02) -> None:
+        self.key_expr = key_expr
+        self._session = session
+        self._wake_key = wake_key or key_expr
+        self._sub: zenoh.Subscriber | None = session.declare_subscriber(key_expr, RingChannel(capacity))
+        self._closed = threading.Event()
+        self._waiting = False  # a get() is (about to be) blocked in recv()
+        self._tick_s = tick_s
+        threading.Thread(target=self._ticker, name=f"wake {key_expr}", daemon=True).start()
+
+    def _put_wake(self, tag: bytes) -> None:
+        with contextlib.suppress(zenoh.ZError):  # the session is closing
+            self._session.put(self._wake_key, b"", attachment=tag,
+                              allowed_destination=zenoh.Locality.SESSION_LOCAL)
+
+    def wake(self) -> None:
+        """Make a ``get`` that is blocked now return None at once."""
+        if self._waiting and not self._closed.is_set():
+            self._put_wake(_WAKE)
+
+    def _ticker(self) -> None:
+        while not self._closed.wait(self._tick_s):
+            if self._waiting:
+                self._put_wake(_TICK)
+
+    @staticmethod
+    def _tag(sample: zenoh.Sample) -> bytes | None:
+        """_TICK/_WAKE for our wake-up samples, None for data."""
+        att = sample.attachment
+        if att is None or len(sample.payload) != 0:
+            return None
+        tag = att.to_bytes()
+        return tag if tag in (_TICK, _WAKE) else None
+
+    def get(self, timeout: float | None = None) -> Received | None:
+        """The next sample, waiting up to about ``timeout`` s (None: forever).
+
+        Returns None when the time is up (up to ``tick_s`` late), when ``wake()`` was called,
+        or when the inbox is closed.
+        """
+        sub = self._sub
+        if sub is None:
+            return None
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            if deadline is not None and deadline <= time.monotonic():
+                sample = sub.try_recv()
+                if sample is None:
+                    return None
+            else:
+                self._waiting = True
+                try:
+                    sample = sub.recv()
+                except zenoh.ZError:  # undeclared or session closed
+                    return None
+                finally:
+                    self._waiting = False
+            tag = self._tag(sample)
+            if tag is None:
+                return Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
+            if tag == _WAKE:
+                return None
+
+    def drain(self) -> list[Received]:
+        """Every data sample queued now, oldest first (wake-ups are dropped)."""
+        out: list[Received] = []
+        sub = self._sub
+        while sub is not None:
+            sample = sub.try_recv()
+            if sample is None:
+                break
+            if self._tag(sample) is None:
+                out.append(Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+        return out
+
+    def undeclare(self) -> None:
+        self._closed.set()
+        sub, self._sub = self._sub, None
+        if sub is not None:
+            sub.undeclare()
+
+
 class StopFlag:
     """Set by SIGINT/SIGTERM (or by code); the main loop polls it."""
 
@@ -109,6 +223,11 @@ class StopFlag:
         self._event = threading.Event()
         self.signal_name = ""
         self._installed = False
+        self._hooks: list[Callable[[], None]] = []
+
+    def on_set(self, hook: Callable[[], None]) -> None:
+        """Call ``hook()`` (from whichever thread stops the node) when the flag is set."""
+        self._hooks.append(hook)
 
     def install(self) -> None:
         """Route SIGINT and SIGTERM here (once; from the main thread)."""
@@ -119,10 +238,12 @@ class StopFlag:
     def _trip(self, name: str) -> None:
         if not self._event.is_set():
             self.signal_name = name
-        self._event.set()
+        self.set()
 
     def set(self) -> None:
         self._event.set()
+        for hook in list(self._hooks):
+            hook()
 
     def __bool__(self) -> bool:
         return self._event.is_set()
@@ -150,7 +271,7 @@ class NodeRuntime:
         self._token: zenoh.LivelinessToken | None = None
         self._queryable: zenoh.Queryable | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
-        self._inboxes: list[Inbox] = []
+        self._inboxes: list[Inbox | ChannelInbox] = []
 
     # -- lifecycle --------------------------------------------------------------------------
     def __enter__(self) -> NodeRuntime:
@@ -218,11 +339,22 @@ class NodeRuntime:
     def publish(self, key_expr: str, msg: Message, realtime: bool = False) -> None:
         self.publisher(key_expr, realtime).put(encode(msg))
 
-    def inbox(self, *key_exprs: str) -> Inbox:
-        """Subscribe to each key expression; all their samples queue in one Inbox, in order."""
+    def inbox(self, *key_exprs: str, wakes: ChannelInbox | None = None) -> Inbox:
+        """Subscribe to each key expression; all their samples queue in one Inbox, in order.
+
+        ``wakes``: a ChannelInbox the main loop blocks on, woken by every sample queued here.
+        """
         assert self.session is not None and key_exprs
-        box = Inbox(",".join(key_exprs))
+        box = Inbox(",".join(key_exprs), wakes)
         box._subs = [self.session.declare_subscriber(k, box.on_sample) for k in key_exprs]
+        self._inboxes.append(box)
+        return box
+
+    def channel_inbox(self, key_expr: str, wake_key: str | None = None) -> ChannelInbox:
+        """Subscribe to ``key_expr`` for the main thread to block on (see ``ChannelInbox``)."""
+        assert self.session is not None
+        box = ChannelInbox(self.session, key_expr, wake_key)
+        self.stop.on_set(box.wake)
         self._inboxes.append(box)
         return box
 
@@ -282,8 +414,17 @@ class NodeRuntime:
                              NodeStatus(node=self.node, stamp_ns=time.time_ns(), t=t,
                                         counters={k: float(v) for k, v in self.counters.items()}))
 
-    def query(self, key_expr: str, timeout: float = 1.0) -> list[bytes]:
-        """Payloads of the ok replies to a get on ``key_expr``."""
+    def query(self, key_expr: str, timeout: float = 1.0, empty_pause: float = 0.1) -> list[bytes]:
+        """Payloads of the ok replies to a get on ``key_expr``.
+
+        With nobody to answer, Zenoh returns no replies at once (in ~20 µs, not after
+        ``timeout``), so a caller that loops until an answer comes would spin a core; an empty
+        answer therefore returns no sooner than ``empty_pause`` s after the call (or the stop).
+        """
         assert self.session is not None
-        return [r.ok.payload.to_bytes() for r in self.session.get(key_expr, timeout=timeout)
-                if r.ok is not None]
+        t0 = time.monotonic()
+        replies = [r.ok.payload.to_bytes() for r in self.session.get(key_expr, timeout=timeout)
+                   if r.ok is not None]
+        if not replies:
+            self.stop.wait(max(0.0, empty_pause - (time.monotonic() - t0)))
+        return replies

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from musclenet.nodes.runtime import NodeRuntime, Received
+from musclenet.nodes.runtime import ChannelInbox, Inbox, NodeRuntime, Received
 from musclenet.plant.controllers import ControllerRegistry
 from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription
 from musclenet.plant.drivers import DriverSpecError, make_driver, parse_sets
@@ -129,9 +129,17 @@ class Plant:
             self.rt.publisher(self.limbs[limb.name].sensors_key, realtime=True,
                               drop=self.cfg.clock == "realtime")
         assert self.rt.session is not None
-        # Commands and bases share one queue, so a wait wakes on whichever comes first.
         robot = f"{self.rt.opts.root}/{self.rt.opts.robot}"
-        self.answers = self.rt.inbox(f"{robot}/*/{keys.COMMAND}", f"{robot}/*/{keys.BASE}")
+        commands, bases = f"{robot}/*/{keys.COMMAND}", f"{robot}/*/{keys.BASE}"
+        if self.cfg.clock == "lockstep":
+            # The main loop blocks on the commands' channel itself (one thread wake-up less per
+            # command); a base, which comes every few ticks, wakes that wait from its callback.
+            self.answers: ChannelInbox | Inbox = self.rt.channel_inbox(
+                commands, wake_key=f"{robot}/{keys.PLANT}/{keys.COMMAND}")
+            self.bases: Inbox | None = self.rt.inbox(bases, wakes=self.answers)
+        else:
+            # Realtime waits with exact timeouts (the tick deadline): both in one callback queue.
+            self.answers, self.bases = self.rt.inbox(commands, bases), None
         self.requests = self.rt.inbox(self.rt.key(keys.PLANT, keys.DISTURBANCE))
         self.registry = ControllerRegistry(self.rt.session, self.rt.opts.root, self.rt.opts.robot)
         self.registry.start()
@@ -262,10 +270,12 @@ class Plant:
                 self._missed(seq, t, due)
                 break
             rx = self.answers.get(timeout=min(remaining, 0.05))
-            if rx is not None:
-                due.discard(self._take_answer(rx, seq, t, lockstep=True))  # type: ignore[arg-type]
-                for more in self.answers.drain():
-                    due.discard(self._take_answer(more, seq, t, lockstep=True))  # type: ignore[arg-type]
+            ready = [] if rx is None else [rx]
+            ready += self.answers.drain()
+            if self.bases is not None:
+                ready += self.bases.drain()
+            for more in ready:
+                due.discard(self._take_answer(more, seq, t, lockstep=True))  # type: ignore[arg-type]
             self._poll_registry(seq, t)
             due &= self._owed(seq)  # nodes that went away owe nothing
         for node in self.registry.nodes.values():
