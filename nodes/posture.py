@@ -156,7 +156,11 @@ def run(args: argparse.Namespace) -> int:
         except (ValueError, KeyError) as exc:
             print(f"musclenet posture: {exc}", flush=True)
             return 2
-        frames = rt.inbox(*(rt.key(name, keys.SENSORS) for name in limbs))
+        # Frames of every limb on one channel the main loop blocks on (no callback thread);
+        # a frame of a limb this node does not serve is ignored by its key.
+        frames = rt.channel_inbox(f"{rt.opts.root}/{rt.opts.robot}/*/{keys.SENSORS}",
+                                  wake_key=rt.key(limbs[0], keys.SENSORS))
+        served = {rt.key(name, keys.SENSORS) for name in limbs}
         targets = rt.inbox(*(rt.key(name, keys.TARGET) for name in limbs))
         for name in limbs:
             rt.publisher(rt.key(name, keys.BASE), realtime=True)
@@ -169,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
             # this frame (the scenario sends them all before tick 0), or lockstep runs differ
             for trx in targets.drain():
                 node.take_target(trx.payload, trx.key)
-            if rx is not None:
+            if rx is not None and rx.key in served:
                 frame = rt.decode_or_count(rx, SensorFrame, "sensors")
                 base = node.on_frame(frame) if frame is not None else None
                 if base is not None:

@@ -36,7 +36,17 @@ class ModelMuscleMap:
         from musclenet.plant.mujoco_driver import MujocoDriver  # the model, not a simulation
 
         self._model = MujocoDriver.from_options(dict(options or {}))
+        self._last: dict[str, tuple[bytes, float | None, FloatArray]] = {}
 
     def lengths(self, limb: str, q: FloatArray, pretension: float | None = None) -> FloatArray:
+        """h(q), remembered per limb for the last (q, pretension): a held posture asks for the
+        same value at every base tick, and one evaluation (kinematics, gravity, the active-set
+        tension solve) costs 0.3–0.8 ms, on the lockstep critical path."""
         q = np.asarray(q, dtype=np.float64)
-        return self._model.initial_references(limb, q, pretension)
+        key = q.tobytes()
+        last = self._last.get(limb)
+        if last is not None and last[0] == key and last[1] == pretension:
+            return last[2].copy()
+        ref = self._model.initial_references(limb, q, pretension)
+        self._last[limb] = (key, pretension, ref.copy())
+        return ref
