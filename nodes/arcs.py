@@ -192,7 +192,7 @@ def _fast(state: ArcState, frame: SensorFrame, settings: ArcSettings) -> ArcResu
                    for tr in r.triggers)
     z = _zeros(settings.n_muscles)
     return ArcResult(state=new, offsets=r.offsets, stretch=r.offsets, golgi=z, recip=z, events=events,
-                     n_active=int(r.state.active(frame.t).sum()))
+                     n_active=r.n_active)
 
 
 def step(state: ArcState, frame: SensorFrame, settings: ArcSettings) -> ArcResult:

@@ -128,10 +128,14 @@ class ReflexState:
         """Muscles whose reflex is still loosening at time ``t``."""
         return (t - self.t_start) < self.duration - TIME_EPS
 
-    def offsets(self, t: float) -> FloatArray:
-        """Reference-length offsets (m, negative = shortened) at time ``t``."""
+    def offsets(self, t: float, active: BoolArray | None = None) -> FloatArray:
+        """Reference-length offsets (m, negative = shortened) at time ``t``.
+
+        ``active``: ``self.active(t)`` if the caller has it already.
+        """
         remaining = 1.0 - (t - self.t_start) / self.duration
-        return np.where(self.active(t), -self.amplitude * np.clip(remaining, 0.0, 1.0), 0.0)
+        return np.where(self.active(t) if active is None else active,
+                        -self.amplitude * np.clip(remaining, 0.0, 1.0), 0.0)
 
 
 @dataclass(frozen=True)
@@ -154,6 +158,7 @@ class StepResult:
     stale: bool = False  # the frame was not newer than the state; nothing changed
     gap: bool = False  # the frame followed a seq gap; no trigger was evaluated
     delta: FloatArray | None = None  # the per-muscle Δ used this tick (None on first/gap)
+    n_active: int = 0  # muscles in reflex after this tick
 
 
 def step(state: ReflexState, frame: SensorFrame, settings: ReflexSettings) -> StepResult:
@@ -163,7 +168,9 @@ def step(state: ReflexState, frame: SensorFrame, settings: ReflexSettings) -> St
         raise ValueError(f"frame has {len(frame.tension)} tensions, settings expect {n}")
     t = frame.t
     if frame.seq <= state.seq:
-        return StepResult(state=state, offsets=state.offsets(t), triggers=(), stale=True)
+        active = state.active(t)
+        return StepResult(state=state, offsets=state.offsets(t, active), triggers=(), stale=True,
+                          n_active=int(active.sum()))
     if settings.trigger == "velocity":
         signal = stretch_estimate(frame.length, frame.tension, settings.spring_k, settings.spring_f0)
         threshold = settings.c_velocity
@@ -175,14 +182,20 @@ def step(state: ReflexState, frame: SensorFrame, settings: ReflexSettings) -> St
     triggers: tuple[Trigger, ...] = ()
     t_start, amplitude, duration = state.t_start, state.amplitude, state.duration
     delta = None
+    quiet = False  # known: no reflex active before or after this tick
     if not first and not gap:
         delta = signal - state.signal
         active = state.active(t)
+        quiet = not active.any()
         if settings.enabled:
-            inhibited = settings.inhibits[active].any(axis=0)
-            eligible = ~inhibited if settings.retrigger else ~inhibited & ~active
-            fired = np.flatnonzero((delta > threshold) & eligible)
+            if quiet:  # nothing active: nothing inhibited, every muscle eligible
+                fired = np.flatnonzero(delta > threshold)
+            else:
+                inhibited = settings.inhibits[active].any(axis=0)
+                eligible = ~inhibited if settings.retrigger else ~inhibited & ~active
+                fired = np.flatnonzero((delta > threshold) & eligible)
             if fired.size:
+                quiet = False
                 t_start, amplitude, duration = t_start.copy(), amplitude.copy(), duration.copy()
                 t_start[fired] = t
                 amplitude[fired] = settings.dl_stretch
@@ -193,4 +206,8 @@ def step(state: ReflexState, frame: SensorFrame, settings: ReflexSettings) -> St
                     for i in fired)
     new = ReflexState(seq=frame.seq, signal=np.array(signal, dtype=np.float64), t_start=t_start,
                       amplitude=amplitude, duration=duration, gaps=state.gaps + int(gap))
-    return StepResult(state=new, offsets=new.offsets(t), triggers=triggers, gap=gap, delta=delta)
+    if quiet:  # the common tick: what the general expression gives when nothing is active
+        return StepResult(state=new, offsets=np.zeros(n), triggers=(), delta=delta)
+    active_now = new.active(t)
+    return StepResult(state=new, offsets=new.offsets(t, active_now), triggers=triggers, gap=gap,
+                      delta=delta, n_active=int(active_now.sum()))

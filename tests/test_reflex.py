@@ -425,3 +425,29 @@ def test_settings_inhibition_sources() -> None:
     assert s.inhibits.tolist() == [[False, False, True], [False, False, False], [True, False, False]]
     with pytest.raises(ValueError, match="2 rows for 3 muscles"):
         ReflexSettings.from_params(ReflexParams(limb="x"), 3, ((1,), (0,)))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_results_equal_the_state_laws_on_every_tick(seed: int) -> None:
+    """``step`` skips work on quiet ticks; what it returns must still be exactly what the
+    state's own laws give: offsets(t) bit for bit, and the count of active muscles."""
+    rng = np.random.default_rng(seed)
+    n = 6
+    s = settings(n, inhibition=((1,), (0, 2), (), (4,), (), ()), retrigger=bool(seed % 2), dt_loose=0.02)
+    tension = np.full(n, 30.0)
+    state = ReflexState.initial(n)
+    quiet_ticks = 0
+    for k in range(600):
+        tension = tension + rng.normal(0.0, 1.0, n)
+        if rng.random() < 0.05:
+            tension[rng.integers(n)] += 40.0
+        seq = k + 1 if rng.random() < 0.98 else k + 3  # an occasional gap
+        f = frame(seq if k else 0, tension)
+        r = step(state, f, s)
+        t = f.t
+        np.testing.assert_array_equal(r.offsets, r.state.offsets(t))
+        assert np.signbit(r.offsets).tolist() == np.signbit(r.state.offsets(t)).tolist()
+        assert r.n_active == int(r.state.active(t).sum())
+        quiet_ticks += r.n_active == 0 and not r.triggers
+        state = r.state
+    assert 0 < quiet_ticks < 600  # both paths were taken
