@@ -50,6 +50,10 @@ from musclenet.protocol.session import add_network_arguments, network_options, o
 NODE = "recorder"
 STATS_FILE = "recorder_stats.json"
 DRAIN_MAX_S = 2.0  # longest drain on stop (the run may still be going)
+#: sleep when the FIFO was empty: every wake-up of an observer costs the control loop's
+#: processes CPU and cache on 2 cores, and a recording needs batches, not promptness
+#: (1 ms → 10 ms took the recorder from 0.43–0.46 to 0.37–0.38 of a core in the lockstep bench)
+IDLE_POLL_S = 0.010
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -334,7 +338,7 @@ class Recorder:
             if now >= end:
                 break
             if n == 0:
-                time.sleep(0.001)
+                time.sleep(IDLE_POLL_S)
 
     def drain_and_finish(self) -> None:
         """Take what is still queued or in flight, then flush everything to the sinks.
