@@ -80,6 +80,10 @@ class LimbChannel:
 class TickStats:
     ticks: int = 0
     periods: list[float] = field(default_factory=list)
+    #: wall time per tick of each phase (s): publishing the frames, collecting the answers
+    #: (lockstep: the round trip through the controllers), gating + the driver's write/read
+    phases: dict[str, list[float]] = field(
+        default_factory=lambda: {"publish": [], "collect": [], "step": []})
     deadline_misses: int = 0
     stale_commands: int = 0
     rejected_commands: int = 0
@@ -367,14 +371,17 @@ class Plant:
             wall0 = time.monotonic()
             cpu0 = time.process_time()
             last_wall = wall0
+            phases = self.stats.phases
             n_ticks = round(self.cfg.duration_s * self.desc.control_hz) if self.cfg.duration_s > 0 else -1
             while not self.rt.stop and seq != n_ticks:
                 t = seq * self.dt
                 self._publish_frames(seq, t, states)
+                published = time.monotonic()
                 if lockstep:
                     self._collect_lockstep(seq, t)
                 else:
                     self._collect_realtime(seq, t, wall0 + (seq + 1) * self.dt)
+                collected = time.monotonic()
                 self._watchdog(seq, t)
                 self._apply_disturbances(seq, t)
                 commands = {name: ch.gate.slew(ch.target) for name, ch in self.limbs.items()}
@@ -382,6 +389,9 @@ class Plant:
                 states = self.driver.read(t + self.dt, self.dt)
                 now = time.monotonic()
                 self.stats.periods.append(now - last_wall)
+                phases["publish"].append(published - last_wall)
+                phases["collect"].append(collected - published)
+                phases["step"].append(now - collected)
                 last_wall = now
                 seq += 1
                 self.stats.ticks = seq
@@ -426,6 +436,11 @@ class Plant:
         if periods.size:
             summary["tick_period_us"] = {q: round(float(np.percentile(periods, p)), 1)
                                          for q, p in (("p50", 50), ("p99", 99), ("max", 100))}
+            # publish includes the previous tick's bookkeeping; realtime's collect is the pacing
+            summary["tick_phase_us"] = {
+                name: {"p50": round(float(np.percentile(v[1:], 50)) * 1e6, 1),
+                       "mean": round(float(np.mean(v[1:])) * 1e6, 1)}
+                for name, v in self.stats.phases.items() if len(v) > 1}
         print(f"[plant] summary {json.dumps(summary)}", flush=True)
 
 

@@ -11,10 +11,10 @@ from collections.abc import Iterator
 
 import pytest
 import zenoh
+from net_helpers import free_port, wait_until
 
 from musclenet.nodes.runtime import NodeRuntime
 from musclenet.protocol.session import NetworkOptions, open_session
-from net_helpers import free_port, wait_until
 
 KEY = "musclenet/musashi/left_arm/sensors"
 
@@ -53,7 +53,7 @@ def test_channel_inbox_wake_and_stop_end_a_blocked_get(pair) -> None:
     box = rt.channel_inbox(KEY)
     for trigger in (box.wake, rt.stop.set):
         result: list[object] = []
-        waiter = threading.Thread(target=lambda: result.append(box.get(timeout=30.0)))
+        waiter = threading.Thread(target=lambda out=result: out.append(box.get(timeout=30.0)))
         t0 = time.monotonic()
         waiter.start()
         time.sleep(0.05)  # let it block in recv()
