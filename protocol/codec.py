@@ -42,6 +42,7 @@ M = TypeVar("M", bound=Message)
 #: Largest payload any node accepts; bigger ones are refused before unpacking.
 MAX_MESSAGE_BYTES = 1 << 20
 _F8 = np.dtype("<f8")
+_unpackb = msgpack.unpackb
 _MAX_ARRAY = 4096
 _INT64_MIN, _INT64_MAX = -(1 << 63), (1 << 63) - 1
 
@@ -167,7 +168,8 @@ def unpack(data: bytes | bytearray | memoryview) -> dict[str, Any]:
     if len(data) > MAX_MESSAGE_BYTES:
         raise SchemaError(f"message of {len(data)} bytes exceeds the {MAX_MESSAGE_BYTES}-byte limit")
     try:
-        body = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, use_list=True)
+        body = _unpackb(data if type(data) is bytes else bytes(data), raw=False, strict_map_key=True,
+                        use_list=True)
     except msgpack.ExtraData:
         raise TruncatedError("trailing bytes after the message") from None
     except (ValueError, TypeError, msgpack.UnpackException, RecursionError) as exc:
@@ -182,7 +184,9 @@ def unpack(data: bytes | bytearray | memoryview) -> dict[str, Any]:
     if type_name not in MESSAGE_TYPES:
         raise UnknownTypeError(f"unknown message type {type_name!r}")
     version = body.get("v")
-    if (not isinstance(version, list) or len(version) != 2
+    if not (type(version) is list and len(version) == 2 and type(version[0]) is int
+            and type(version[1]) is int) and (
+            not isinstance(version, list) or len(version) != 2
             or not all(isinstance(x, int) and not isinstance(x, bool) for x in version)):
         raise VersionError(f"{type_name}: 'v' must be [major, minor], got {version!r}")
     if version[0] != SCHEMA_VERSION[0]:
@@ -262,20 +266,45 @@ def _int_in(value: Any, lo: int) -> bool:
 
 
 def _arrays(blobs: tuple[Any, ...]) -> list[np.ndarray] | None:
-    """The f8[] blobs as owned native float64 arrays, or None if any is not valid."""
+    """The f8[] blobs as native, writable float64 arrays, or None if any is not valid.
+
+    One copy for all of them (the arrays are disjoint slices of it): per array, a copy
+    costs ~3 µs more on a tick's cold caches.
+    """
     for b in blobs:
         if type(b) is not bytes or len(b) % 8 or len(b) > 8 * _MAX_ARRAY:
             return None
-    if not all_finite(np.frombuffer(b"".join(blobs), dtype=_F8)):  # one pass for all of them
+    joined = np.frombuffer(b"".join(blobs), dtype=_F8)
+    if not all_finite(joined):  # one pass for all of them
         return None
-    return [np.frombuffer(b, dtype=_F8).astype(np.float64) for b in blobs]
+    joined = joined.astype(np.float64)
+    out, start = [], 0
+    for b in blobs:
+        end = start + (len(b) >> 3)
+        out.append(joined[start:end])
+        start = end
+    return out
+
+
+def _known_name(value: Any) -> bool:
+    """``is_name`` for the few limb names a process sees, remembered (bounded)."""
+    if value in _NAMES_SEEN:
+        return True
+    if type(value) is str and is_name(value):
+        if len(_NAMES_SEEN) < 256:
+            _NAMES_SEEN.add(value)
+        return True
+    return False
+
+
+_NAMES_SEEN: set[str] = set()
 
 
 def _decode_sensor_frame(body: dict[str, Any]) -> SensorFrame | None:
     g = body.get
     limb, seq, t, stamp, base_seq = g("limb"), g("seq"), g("t"), g("stamp_ns"), g("base_seq", -1)
-    if not (type(limb) is str and is_name(limb) and _int_in(seq, 0) and type(t) is float and math.isfinite(t)
-            and _int_in(stamp, _INT64_MIN) and _int_in(base_seq, -1)):
+    if not (type(limb) is str and _known_name(limb) and _int_in(seq, 0) and type(t) is float
+            and math.isfinite(t) and _int_in(stamp, _INT64_MIN) and _int_in(base_seq, -1)):
         return None
     arrays = _arrays((g("tension"), g("length"), g("joint_angle"), g("ref_length")))
     if arrays is None:
@@ -284,9 +313,8 @@ def _decode_sensor_frame(body: dict[str, Any]) -> SensorFrame | None:
     if not len(tension) == len(length) == len(ref_length):
         return None
     msg = _new(SensorFrame)
-    for name, value in zip(_SENSOR_FIELDS, (limb, seq, t, stamp, tension, length, joint_angle, ref_length,
-                                            base_seq), strict=True):
-        _set(msg, name, value)
+    msg.__dict__.update(limb=limb, seq=seq, t=t, stamp_ns=stamp, tension=tension, length=length,
+                        joint_angle=joint_angle, ref_length=ref_length, base_seq=base_seq)
     return msg
 
 
@@ -294,17 +322,16 @@ def _decode_muscle_command(body: dict[str, Any]) -> MuscleCommand | None:
     g = body.get
     limb, seq, t, stamp = g("limb"), g("seq"), g("t"), g("stamp_ns")
     frame_stamp, base_seq, n_active = g("frame_stamp_ns", 0), g("base_seq", -1), g("n_active", 0)
-    if not (type(limb) is str and is_name(limb) and _int_in(seq, 0) and type(t) is float and math.isfinite(t)
-            and _int_in(stamp, _INT64_MIN) and _int_in(frame_stamp, _INT64_MIN) and _int_in(base_seq, -1)
-            and _int_in(n_active, 0)):
+    if not (type(limb) is str and _known_name(limb) and _int_in(seq, 0) and type(t) is float
+            and math.isfinite(t) and _int_in(stamp, _INT64_MIN) and _int_in(frame_stamp, _INT64_MIN)
+            and _int_in(base_seq, -1) and _int_in(n_active, 0)):
         return None
     arrays = _arrays((g("ref_length"),))
     if arrays is None:
         return None
     msg = _new(MuscleCommand)
-    for name, value in zip(_COMMAND_FIELDS, (limb, seq, t, stamp, arrays[0], frame_stamp, base_seq, n_active),
-                           strict=True):
-        _set(msg, name, value)
+    msg.__dict__.update(limb=limb, seq=seq, t=t, stamp_ns=stamp, ref_length=arrays[0],
+                        frame_stamp_ns=frame_stamp, base_seq=base_seq, n_active=n_active)
     return msg
 
 

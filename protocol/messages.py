@@ -9,6 +9,7 @@ clock (``time.time_ns()``), used only to measure latency.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar
@@ -129,14 +130,20 @@ class Message:
 
     def expect_shape(self, n_muscles: int, n_joints: int | None = None) -> None:
         """Raise ``ArrayLengthError`` unless the arrays fit a limb with these counts."""
-        for f in fields(self):  # type: ignore[arg-type]
-            if f.metadata.get("wire") != "f8[]":
-                continue
-            n = n_joints if f.metadata.get("per") == "joint" or f.name == "joint_angle" else n_muscles
-            if n is not None and len(getattr(self, f.name)) != n:
+        for name, per_joint in _array_fields(type(self)):
+            n = n_joints if per_joint else n_muscles
+            if n is not None and len(getattr(self, name)) != n:
                 raise ArrayLengthError(
-                    f"{self.TYPE}.{f.name} has {len(getattr(self, f.name))} elements, expected {n}"
+                    f"{self.TYPE}.{name} has {len(getattr(self, name))} elements, expected {n}"
                 )
+
+
+@functools.cache
+def _array_fields(cls: type) -> tuple[tuple[str, bool], ...]:
+    """(name, per joint?) of every f8[] field of a message class (computed once per class:
+    the per-tick shape check ran ``dataclasses.fields`` on every frame)."""
+    return tuple((f.name, f.metadata.get("per") == "joint" or f.name == "joint_angle")
+                 for f in fields(cls) if f.metadata.get("wire") == "f8[]")
 
 
 @dataclass(frozen=True, eq=False)

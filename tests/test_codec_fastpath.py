@@ -46,10 +46,13 @@ def test_same_bytes_and_same_message(msg) -> None:
     fast = codec.decode(wire, type(msg))
     slow = codec._build(type(msg), codec.unpack(wire))
     assert fast == slow == msg
-    for name in ("tension", "length", "joint_angle", "ref_length"):
-        if hasattr(fast, name):
-            arr = getattr(fast, name)
-            assert arr.dtype == np.float64 and arr.flags.owndata and arr.flags.writeable
+    names = ("tension", "length", "joint_angle", "ref_length")
+    arrays = [getattr(fast, n) for n in names if hasattr(fast, n)]
+    for arr in arrays:  # native, writable, and independent of the payload and of each other
+        assert arr.dtype == np.float64 and arr.flags.writeable and arr.flags.c_contiguous
+    for i, a in enumerate(arrays):
+        for b in arrays[i + 1:]:
+            assert not np.shares_memory(a, b)
 
 
 def _error(fn):

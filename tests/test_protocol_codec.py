@@ -143,9 +143,13 @@ def test_empty_arrays_round_trip() -> None:
 
 
 def test_decoded_arrays_are_native_float64_and_writable_copies() -> None:
-    msg = decode_as(GEN.fixture_path("SensorFrame").read_bytes(), SensorFrame)
-    assert msg.tension.dtype == np.float64 and msg.tension.flags.owndata
-    msg.tension[0] = 1.0  # must not raise (not a read-only view of the payload)
+    payload = GEN.fixture_path("SensorFrame").read_bytes()
+    msg = decode_as(payload, SensorFrame)
+    assert msg.tension.dtype == np.float64 and msg.tension.flags.writeable
+    length = msg.length.copy()
+    msg.tension[:] = 1.0  # must not raise (not a read-only view of the payload) ...
+    np.testing.assert_array_equal(msg.length, length)  # ... and writes no other field
+    assert decode_as(payload, SensorFrame) == GEN.reference_messages()["SensorFrame"]
 
 
 # -- envelope: type and version ------------------------------------------------------------------
