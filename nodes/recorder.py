@@ -39,7 +39,7 @@ from zenoh.handlers import FifoChannel
 from musclenet.nodes.arm_view import ArmView
 from musclenet.nodes.blueprint import default_blueprint
 from musclenet.nodes.rerun_log import RecordLogger
-from musclenet.nodes.runtime import OBSERVER_NICENESS, yield_cpu_to_control_loop
+from musclenet.nodes.runtime import add_observer_priority_argument, yield_cpu_to_control_loop
 from musclenet.nodes.stop_signals import on_stop_signal
 from musclenet.nodes.stream_stats import StreamStats
 from musclenet.protocol import codec, keys
@@ -57,9 +57,7 @@ IDLE_POLL_S = 0.010
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--nice", type=int, default=OBSERVER_NICENESS,
-                        help="raise this observer's niceness so the plant and limbs get the CPU first "
-                             f"(default {OBSERVER_NICENESS}; 0 keeps it)")
+    add_observer_priority_argument(parser)
     """Recording, live-viewer and batching options, plus the shared network flags."""
     parser.description = (
         "Record every stream of one robot ({root}/{robot}/**) to a Rerun .rrd file, "

@@ -12,6 +12,7 @@ the subscription's FIFO, with no Python callback thread in between.
 """
 from __future__ import annotations
 
+import argparse
 import contextlib
 import os
 import queue
@@ -46,11 +47,28 @@ OBSERVER_NICENESS = 10
 
 
 def yield_cpu_to_control_loop(niceness: int) -> None:
-    """Raise this process's niceness by ``niceness`` (0: unchanged) so the scheduler prefers
-    the control loop's processes; a failure (e.g. no permission) is ignored."""
+    """Step aside for the control loop (call before any thread starts: threads inherit it).
+
+    ``niceness`` > 0 raises this process's niceness by that much and, on Linux, moves it to
+    the ``SCHED_IDLE`` class, which a waking plant or limb preempts at once; with nice 10
+    alone the recorder still doubled the realtime reflex latency's p99 (see
+    docs/performance.md). 0 changes nothing. A failure (no permission, no such class) is
+    ignored.
+    """
     if niceness > 0:
         with contextlib.suppress(OSError):
             os.nice(niceness)
+        if hasattr(os, "SCHED_IDLE"):
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+
+
+def add_observer_priority_argument(parser: argparse.ArgumentParser) -> None:
+    """``--nice``: how an observer process steps aside (``yield_cpu_to_control_loop``)."""
+    parser.add_argument("--nice", type=int, default=OBSERVER_NICENESS,
+                        help="raise this observer's niceness by this much and use the idle "
+                             "scheduling class, so the plant and limbs get the CPU first "
+                             f"(default {OBSERVER_NICENESS}; 0 keeps normal priority)")
 
 
 @dataclass(frozen=True)

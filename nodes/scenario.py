@@ -15,7 +15,7 @@ import json
 import time
 from pathlib import Path
 
-from musclenet.nodes.runtime import OBSERVER_NICENESS, NodeRuntime, yield_cpu_to_control_loop
+from musclenet.nodes.runtime import NodeRuntime, add_observer_priority_argument, yield_cpu_to_control_loop
 from musclenet.nodes.scenario_file import Scenario, ScenarioError
 from musclenet.nodes.summary import format_summary, summarize
 from musclenet.nodes.trace import Trace
@@ -115,9 +115,7 @@ def play(rt: NodeRuntime, scenario: Scenario, out: Path, wait_timeout: float) ->
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--nice", type=int, default=OBSERVER_NICENESS,
-                        help="raise this observer's niceness so the plant and limbs get the CPU first "
-                             f"(default {OBSERVER_NICENESS}; 0 keeps it)")
+    add_observer_priority_argument(parser)
     parser.add_argument("file", type=Path, help="scenario TOML file")
     parser.add_argument("--out", type=Path, default=Path("runs/scenario"),
                         help="directory for trace.npz, events.json, summary.json")
