@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from musclenet.protocol.messages import LimbInfo, MuscleCommand
+from musclenet.protocol.messages import LimbInfo, MuscleCommand, all_finite
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -40,7 +40,7 @@ class CommandGate:
         if ref.shape != self._lo.shape:
             raise CommandRejected(f"ref_length has {ref.size} elements, {self.limb.name} has "
                                   f"{self._lo.size} muscles")
-        if not np.isfinite(ref).all():  # the codec refuses these too; drivers may call directly
+        if not all_finite(ref):  # the codec refuses these too; drivers may call directly
             raise CommandRejected("ref_length has non-finite values")
         bad = np.flatnonzero((ref < self._lo) | (ref > self._hi))
         if bad.size:

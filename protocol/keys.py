@@ -75,7 +75,22 @@ def key(root: str, robot: str, limb: str, stream: str) -> str:
 
 
 def parse_key(expr: str) -> Key:
-    """Split a concrete key into its four segments; raise ``KeyExprError`` if it is not one."""
+    """Split a concrete key into its four segments; raise ``KeyExprError`` if it is not one.
+
+    Valid keys are remembered (a node sees a handful, once per message each).
+    """
+    key = _PARSED.get(expr)
+    if key is None:
+        key = _parse_key(expr)
+        if len(_PARSED) < 4096:
+            _PARSED[expr] = key
+    return key
+
+
+_PARSED: dict[str, Key] = {}
+
+
+def _parse_key(expr: str) -> Key:
     parts = str(expr).split("/")
     if len(parts) != 4:
         raise KeyExprError(f"key {expr!r} must have 4 segments root/robot/limb/stream")

@@ -119,3 +119,12 @@ def test_everything() -> None:
         keys.everything("musclenet", "*")
     with pytest.raises(KeyExprError, match="invalid root"):
         keys.everything("a/b")
+
+
+def test_parse_key_remembers_only_valid_keys() -> None:
+    good = "musclenet/musashi/left_arm/command"
+    expected = keys.Key("musclenet", "musashi", "left_arm", "command")
+    assert keys.parse_key(good) == keys.parse_key(good) == expected
+    for _ in range(2):  # a refused key is refused every time, never remembered
+        with pytest.raises(KeyExprError):
+            keys.parse_key("musclenet/musashi/Left/command")
