@@ -86,11 +86,11 @@ class Limb:
         self.counters = LimbCounters()
 
     # -- plant discovery --------------------------------------------------------------------
-    def connect_plant(self) -> bool:
-        """Query the plant's info until it answers (or we are stopped)."""
+    def connect_plant(self, until: float = float("inf")) -> bool:
+        """Query the plant's info until it answers (or we are stopped, or ``until`` passes)."""
         key = self.rt.key(keys.PLANT, keys.INFO)
         announced = False
-        while not self.rt.stop:
+        while not self.rt.stop and time.monotonic() < until:
             for payload in self.rt.query(key, timeout=1.0):
                 try:
                     plant = decode_as(payload, PlantInfo)
@@ -280,8 +280,8 @@ class Limb:
                     if self.cfg.on_plant_loss == "exit":
                         return 0
                     frames.drain()
-                    if not self.connect_plant():
-                        return 0 if rt.stop else 1
+                    if not self.connect_plant(until=t_end):
+                        return 0 if rt.stop or time.monotonic() >= t_end else 1
                     rt.event("plant_back", "the plant is back; reflex state reset", limb=self.name)
             rx = frames.get(timeout=0.05)
             if rx is None:
@@ -355,7 +355,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="let a muscle in reflex trigger again (restarting its contraction)")
     parser.add_argument("--on-plant-loss", choices=PLANT_LOSS_POLICIES, default="wait",
                         help="when the plant goes away: wait for it (default) or exit")
-    parser.add_argument("--duration", type=float, default=0.0, help="exit after this many wall seconds")
+    parser.add_argument("--duration", type=float, default=0.0,
+                        help="exit this many wall seconds after the limb is up (also while it waits "
+                             "for a plant that went away)")
     add_arc_arguments(parser)
     add_network_arguments(parser)
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from fault_helpers import PY, Cluster, Node
 from launch_helpers import kill_all, wait_gone
 
+from musclenet.nodes.bench_net import cpu_seconds
 from musclenet.nodes.supervisor import free_port
 from musclenet.protocol.session import NetworkOptions
 
@@ -49,6 +50,11 @@ def test_limbs_notice_a_killed_plant_and_wait_or_exit() -> None:
         time.sleep(0.5)
         assert waiter.popen.poll() is None, waiter.output()
         assert obs.commands_after("left_arm", t_quiet) == 0
+        # ... and waits without spinning (its plant queries once came back at once, in a loop)
+        cpu0 = cpu_seconds(waiter.popen.pid)
+        time.sleep(1.0)
+        used = cpu_seconds(waiter.popen.pid) - cpu0
+        assert used < 0.3, f"the waiting limb used {used:.2f} s of CPU in 1 s"
         # a new plant: the waiting limb finds it and commands again
         t_new = time.time_ns()
         cl.start("plant2", *plant_args)
