@@ -4,8 +4,9 @@ One command, one run, on this machine:
 
 * ``zenoh_rtt_us``: raw Zenoh ping-pong between two processes with a sensor frame's payload
   size (``nodes/bench_rtt.py``): ``poll`` (busy ``try_recv``, the floor) is the headline,
-  ``callback`` (callback -> queue -> blocked main thread, what the nodes do) and ``recv``
-  (blocking ``FifoChannel.recv``) are listed beside it.
+  ``callback`` (callback -> queue -> blocked main thread: the nodes' side inputs) and ``recv``
+  (blocking ``FifoChannel.recv``: their hot inputs) are listed beside it, and ``recv_paced``:
+  ``recv`` with a 2 ms sleep before each ping, the floor of a loop that idles between ticks.
 * ``reflex_latency_us`` / ``command_latency_us``: realtime plant (``SyntheticDriver``: a one-
   tick tension jump on one muscle per limb every ``jump_every`` ticks), both limb processes
   and the recorder. The plant's ``--latency-log`` gives, per command it took, the frame's
@@ -46,6 +47,7 @@ from musclenet.protocol.session import NetworkOptions
 
 PCTS = (("p50", 50.0), ("p99", 99.0), ("p999", 99.9))
 DT_LOOSE = 0.004  # s: 2 ticks at 500 Hz, so a muscle is free again well before its next jump
+PACE_S = 0.002  # s: the control period; the paced ping-pong waits this long before each ping
 
 
 def pcts(values_us: np.ndarray) -> dict:
@@ -64,7 +66,7 @@ def frame_size(n_muscles: int = 10, n_joints: int = 5) -> int:
 
 
 # -- raw Zenoh ---------------------------------------------------------------------------
-def zenoh_rtt(size: int, n: int, mode: str) -> dict:
+def zenoh_rtt(size: int, n: int, mode: str, pace_s: float = 0.0) -> dict:
     port = free_port()
     pong = subprocess.Popen([sys.executable, "-m", "musclenet.nodes.bench_rtt", "pong", "--mode", mode,
                              "--listen", f"tcp/127.0.0.1:{port}", "--duration", "120"],
@@ -73,7 +75,7 @@ def zenoh_rtt(size: int, n: int, mode: str) -> dict:
         assert pong.stdout is not None
         pong.stdout.readline()  # "pong ready"
         rtts = ping(NetworkOptions(listen=("tcp/127.0.0.1:0",), connect=(f"tcp/127.0.0.1:{port}",)),
-                    size, n, mode)
+                    size, n, mode, pace_s=pace_s)
     finally:
         try:
             pong.wait(timeout=10)
@@ -166,6 +168,7 @@ def bench(quick: bool, workdir: Path, log=print) -> dict:
     q = quick
     cfg = {
         "rtt_n": 200 if q else 10000,
+        "rtt_paced_n": 100 if q else 3000,
         "realtime_s": 1.0 if q else 12.0,
         "jump_every": 5,
         "lockstep_s": 0.2 if q else 4.0,
@@ -183,8 +186,10 @@ def bench(quick: bool, workdir: Path, log=print) -> dict:
     size = frame_size()
     log(f"bench: raw Zenoh RTT, {size}-byte payload ...")
     rtt_modes = {m: zenoh_rtt(size, cfg["rtt_n"], m) for m in ("poll", "callback", "recv")}
+    paced = zenoh_rtt(size, cfg["rtt_paced_n"], "recv", pace_s=PACE_S)
     out["zenoh_rtt_us"] = {**rtt_modes["poll"], "mode": "poll", "payload_bytes": size,
-                           "callback": rtt_modes["callback"], "recv": rtt_modes["recv"]}
+                           "callback": rtt_modes["callback"], "recv": rtt_modes["recv"],
+                           "recv_paced": {**paced, "pace_s": PACE_S}}
 
     log("bench: realtime reflex latency (synthetic plant, 2 limbs, recorder) ...")
     rt = realtime_run(2, 10, cfg["realtime_s"], cfg["jump_every"], True, workdir / "realtime")
@@ -198,6 +203,7 @@ def bench(quick: bool, workdir: Path, log=print) -> dict:
     out["lockstep_rtf"] = ls["rtf"]
     out["lockstep"] = {"rtf": ls["rtf"], "ticks": ls["plant"]["ticks"],
                        "tick_period_us": ls["plant"].get("tick_period_us", {}),
+                       "tick_phase_us": ls["plant"].get("tick_phase_us", {}),
                        "deadline_misses": ls["plant"]["deadline_misses"], "cpu_share": ls["cpu_share"]}
     log("bench: plant alone ...")
     from musclenet.plant.bench import run_plant_alone  # MuJoCo import only here
@@ -244,10 +250,13 @@ def table(r: dict) -> str:
         f"{'zenoh RTT, poll (floor), µs':<36} {p(rtt)}",
         f"{'zenoh RTT, callback->queue, µs':<36} {p(rtt['callback'])}",
         f"{'zenoh RTT, blocking recv, µs':<36} {p(rtt['recv'])}",
+        f"{'zenoh RTT, recv, paced at 2 ms, µs':<36} {p(rtt['recv_paced'])}",
         f"{'reflex latency (realtime), µs':<36} {p(r['reflex_latency_us'])}",
         f"{'command latency (realtime), µs':<36} {p(r['command_latency_us'])}",
         f"{'lockstep RTF (full network)':<36} {r['lockstep_rtf']:.2f}x  tick p50 "
-        f"{r['lockstep']['tick_period_us'].get('p50', float('nan')):.0f} µs",
+        f"{r['lockstep']['tick_period_us'].get('p50', float('nan')):.0f} µs ("
+        + ", ".join(f"{k} {v['p50']:.0f}" for k, v in r["lockstep"].get("tick_phase_us", {}).items())
+        + ")",
         f"{'plant alone RTF':<36} {r['plant_alone_rtf']:.1f}x",
         f"{'recorder drops (lockstep+realtime)':<36} {r['recorder']['drops']}  CPU share lockstep "
         f"{r['recorder']['lockstep']['cpu_share']:.2f}, "

@@ -9,8 +9,9 @@ Receive modes (both sides use the same one):
 * ``poll``: ``FifoChannel`` + ``try_recv()`` spinning in the main thread. No thread hand-off,
   no wake-up: the floor for a Python process (it burns a core, so no node does this).
 * ``callback``: a Zenoh callback puts the sample on a ``queue.SimpleQueue`` and the main
-  thread blocks in ``get(timeout)``, exactly what ``nodes/runtime.Inbox`` does.
-* ``recv``: ``FifoChannel`` + blocking ``recv()`` in the main thread.
+  thread blocks in ``get(timeout)``, what ``nodes/runtime.Inbox`` does (the nodes' side inputs).
+* ``recv``: ``FifoChannel`` + blocking ``recv()`` in the main thread, what
+  ``nodes/runtime.ChannelInbox`` does (the nodes' hot inputs: frames, lockstep commands).
 """
 from __future__ import annotations
 
@@ -86,8 +87,12 @@ def pong(opts: NetworkOptions, mode: str, duration: float) -> int:
 
 
 def ping(opts: NetworkOptions, size: int, n: int, mode: str, warmup: int = 200,
-         timeout: float = 30.0) -> np.ndarray:
-    """Round-trip times in µs of ``n`` pings of ``size`` bytes (after ``warmup`` unmeasured)."""
+         timeout: float = 30.0, pace_s: float = 0.0) -> np.ndarray:
+    """Round-trip times in µs of ``n`` pings of ``size`` bytes (after ``warmup`` unmeasured).
+
+    ``pace_s`` > 0 sleeps that long before each ping, as a control loop does between ticks:
+    both processes are then idle when a ping arrives, and every hop pays a wake-up.
+    """
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     payload = bytes(size)
     rtts = np.empty(n)
@@ -107,6 +112,8 @@ def ping(opts: NetworkOptions, size: int, n: int, mode: str, warmup: int = 200,
             if time.monotonic() > deadline:
                 raise TimeoutError("no pong answer")
         for i in range(warmup + n):
+            if pace_s > 0:
+                time.sleep(pace_s)
             t0 = time.perf_counter_ns()
             pub.put(payload)
             if rx.get(timeout=2.0) is None:
