@@ -68,8 +68,19 @@ def network_options(args: argparse.Namespace) -> NetworkOptions:
                           lease_ms=getattr(args, "lease_ms", None))
 
 
+#: Transmission queue (batches) of the REAL_TIME priority. Zenoh's default is 2: a realtime
+#: plant puts two frames per tick on the recorder's link, and when that link's tx thread was
+#: late by more than ``wait_before_drop`` (1 ms; common on a shared 2-core VM) a DROP put lost a
+#: frame: 3-36 sensor frames per 12 s bench run, limbs' links included. 16 absorbs those
+#: hiccups (0 in the same runs); a frozen subscriber still fills them, after which each put to
+#: it waits at most ``wait_before_drop`` and drops.
+REAL_TIME_TX_QUEUE = 16
+_ZENOH_DEFAULT_TX_QUEUE = 2
+
+
 def make_config(opts: NetworkOptions) -> zenoh.Config:
-    """A Zenoh config: the file if given, then mode/endpoints, multicast scouting off."""
+    """A Zenoh config: the file if given, then mode/endpoints, multicast scouting off, and
+    ``REAL_TIME_TX_QUEUE`` unless the file chose another size."""
     if opts.config_file is not None:
         if not opts.config_file.is_file():
             raise FileNotFoundError(f"Zenoh config file not found: {opts.config_file}")
@@ -85,6 +96,9 @@ def make_config(opts: NetworkOptions) -> zenoh.Config:
         config.insert_json5("listen/endpoints", json.dumps(list(DEFAULT_LISTEN[opts.mode])))
     if opts.connect:
         config.insert_json5("connect/endpoints", json.dumps(list(opts.connect)))
+    queue_key = "transport/link/tx/queue/size/real_time"
+    if json.loads(config.get_json(queue_key)) == _ZENOH_DEFAULT_TX_QUEUE:
+        config.insert_json5(queue_key, str(REAL_TIME_TX_QUEUE))
     if opts.lease_ms is not None:
         config.insert_json5("transport/link/tx/lease", str(int(opts.lease_ms)))
     for key, value in opts.extra_json5.items():
