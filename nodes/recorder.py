@@ -39,11 +39,7 @@ from zenoh.handlers import FifoChannel
 from musclenet.nodes.arm_view import ArmView
 from musclenet.nodes.blueprint import default_blueprint
 from musclenet.nodes.rerun_log import RecordLogger
-from musclenet.nodes.runtime import (
-    add_observer_priority_argument,
-    idle_this_thread,
-    yield_cpu_to_control_loop,
-)
+from musclenet.nodes.runtime import add_observer_priority_argument, yield_cpu_to_control_loop
 from musclenet.nodes.stop_signals import on_stop_signal
 from musclenet.nodes.stream_stats import StreamStats
 from musclenet.protocol import codec, keys
@@ -423,7 +419,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"musclenet record: error: cannot join the Zenoh network: {e}", file=sys.stderr)
         rec.disconnect()
         return 1
-    idle_this_thread(args.nice)  # after the session: its I/O threads keep normal scheduling
     try:
         r = Recorder(args, session, rec, stop)
         if args.segment > 0:

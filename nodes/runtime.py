@@ -47,35 +47,29 @@ OBSERVER_NICENESS = 10
 
 
 def yield_cpu_to_control_loop(niceness: int) -> None:
-    """Raise this process's niceness by ``niceness`` (0: unchanged) so the scheduler prefers
-    the control loop's processes. Call it first: threads started later inherit it. A failure
-    (e.g. no permission) is ignored. See also ``idle_this_thread``."""
+    """Step aside for the control loop (call before any thread starts: threads inherit it).
+
+    ``niceness`` > 0 raises this process's niceness by that much and, on Linux, moves it to
+    the ``SCHED_IDLE`` class, which a waking plant or limb preempts at once; with nice 10
+    alone the recorder doubled the realtime reflex latency's p99 (see docs/performance.md).
+    Zenoh's I/O threads go idle too: keeping them at normal scheduling (tried) gave worse
+    tails and no fewer drops. 0 changes nothing. A failure (no permission, no such class)
+    is ignored.
+    """
     if niceness > 0:
         with contextlib.suppress(OSError):
             os.nice(niceness)
-
-
-def idle_this_thread(niceness: int) -> None:
-    """Move the calling thread (and threads it starts later) to Linux's ``SCHED_IDLE`` class,
-    which a waking plant or limb preempts at once (``niceness`` 0: do nothing).
-
-    Call it from an observer's main thread once its Zenoh session is open: with nice 10 alone
-    the recorder doubled the realtime reflex latency's p99, and with the whole process idle
-    its Zenoh I/O threads were starved for long enough that the plant dropped a realtime frame
-    (docs/performance.md). The I/O threads keep the niceness; the decoding and logging, which
-    is the CPU, runs idle.
-    """
-    if niceness > 0 and hasattr(os, "SCHED_IDLE"):
-        with contextlib.suppress(OSError):
-            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        if hasattr(os, "SCHED_IDLE"):
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
 
 
 def add_observer_priority_argument(parser: argparse.ArgumentParser) -> None:
-    """``--nice``: how an observer steps aside (``yield_cpu_to_control_loop``, ``idle_this_thread``)."""
+    """``--nice``: how an observer process steps aside (``yield_cpu_to_control_loop``)."""
     parser.add_argument("--nice", type=int, default=OBSERVER_NICENESS,
-                        help="raise this observer's niceness by this much and run its main "
-                             "thread in the idle scheduling class, so the plant and limbs get the "
-                             f"CPU first (default {OBSERVER_NICENESS}; 0 keeps normal priority)")
+                        help="raise this observer's niceness by this much and use the idle "
+                             "scheduling class, so the plant and limbs get the CPU first "
+                             f"(default {OBSERVER_NICENESS}; 0 keeps normal priority)")
 
 
 @dataclass(frozen=True)

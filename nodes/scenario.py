@@ -15,12 +15,7 @@ import json
 import time
 from pathlib import Path
 
-from musclenet.nodes.runtime import (
-    NodeRuntime,
-    add_observer_priority_argument,
-    idle_this_thread,
-    yield_cpu_to_control_loop,
-)
+from musclenet.nodes.runtime import NodeRuntime, add_observer_priority_argument, yield_cpu_to_control_loop
 from musclenet.nodes.scenario_file import Scenario, ScenarioError
 from musclenet.nodes.summary import format_summary, summarize
 from musclenet.nodes.trace import Trace
@@ -139,5 +134,4 @@ def run(args: argparse.Namespace) -> int:
     with NodeRuntime(network_options(args), "scenario", "scenario",
                      info=lambda: NodeInfo(kind="scenario", name="scenario")) as rt:
         rt.stop.install()
-        idle_this_thread(args.nice)  # after the session: its I/O threads keep normal scheduling
         return play(rt, scenario, args.out, args.wait_timeout)

@@ -1,5 +1,4 @@
-"""Observers step aside for the control loop: the process niced, its main thread (and what
-that thread starts later) in SCHED_IDLE, threads started before (Zenoh's I/O) not idle."""
+"""Observers step aside for the control loop: niceness up and, on Linux, SCHED_IDLE."""
 from __future__ import annotations
 
 import os
@@ -10,22 +9,13 @@ import pytest
 
 PROBE = """
 import os, threading
-from musclenet.nodes.runtime import idle_this_thread, yield_cpu_to_control_loop
-def policy_of_new_thread():
-    seen = []
-    t = threading.Thread(target=lambda: seen.append(os.sched_getscheduler(0)))
-    t.start(); t.join()
-    return seen[0]
+from musclenet.nodes.runtime import yield_cpu_to_control_loop
 before = os.nice(0)
 yield_cpu_to_control_loop({n})
-io_policy = []
-ready, go = threading.Event(), threading.Event()
-def io_thread():  # started before idle_this_thread, like Zenoh's I/O threads
-    ready.set(); go.wait(); io_policy.append(os.sched_getscheduler(0))
-io = threading.Thread(target=io_thread); io.start(); ready.wait()
-idle_this_thread({n})
-go.set(); io.join()
-print(before, os.nice(0) - before, os.sched_getscheduler(0), policy_of_new_thread(), io_policy[0])
+seen = []
+t = threading.Thread(target=lambda: seen.append(os.sched_getscheduler(0)))  # threads inherit it
+t.start(); t.join()
+print(before, os.nice(0) - before, os.sched_getscheduler(0), seen[0])
 """
 
 
@@ -34,7 +24,6 @@ print(before, os.nice(0) - before, os.sched_getscheduler(0), policy_of_new_threa
 def test_observer_priority(niceness: int) -> None:
     out = subprocess.run([sys.executable, "-c", PROBE.format(n=niceness)], capture_output=True, text=True,
                          timeout=60, check=True).stdout.split()
-    before, raised, main, later, earlier = (int(x) for x in out)
-    idle = os.SCHED_IDLE if niceness else os.SCHED_OTHER
-    assert raised == min(niceness, 19 - before)
-    assert (main, later, earlier) == (idle, idle, os.SCHED_OTHER)
+    before, raised, policy, thread_policy = (int(x) for x in out)
+    expected = os.SCHED_IDLE if niceness else os.SCHED_OTHER
+    assert (raised, policy, thread_policy) == (min(niceness, 19 - before), expected, expected)
