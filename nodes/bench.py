@@ -158,7 +158,7 @@ def meta(settings: dict) -> dict:
         except Exception:  # noqa: BLE001 - a missing package is just not listed
             vers[pkg] = None
     return {"host": socket.gethostname(), "cores": os.cpu_count(), "cpu_model": model,
-            "load_avg_at_start": list(os.getloadavg()), "python": platform.python_version(),
+            "load_avg_at_end": list(os.getloadavg()), "python": platform.python_version(),
             "platform": platform.platform(), "versions": vers, "control_hz": 500.0, "physics_hz": 1000.0,
             "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **settings}
 
@@ -183,6 +183,7 @@ def bench(quick: bool, workdir: Path, log=print) -> dict:
     }
     out: dict = {}
     t_start = time.monotonic()
+    load_at_start = list(os.getloadavg())
     size = frame_size()
     log(f"bench: raw Zenoh RTT, {size}-byte payload ...")
     rtt_modes = {m: zenoh_rtt(size, cfg["rtt_n"], m) for m in ("poll", "callback", "recv")}
@@ -237,7 +238,7 @@ def bench(quick: bool, workdir: Path, log=print) -> dict:
                         "frames_skipped": rr_["frames_skipped"]})
     out["scaling"] = scaling
     cfg["bench_wall_s"] = round(time.monotonic() - t_start, 1)
-    out["meta"] = meta(cfg)
+    out["meta"] = {**meta(cfg), "load_avg_at_start": load_at_start}
     return out
 
 
@@ -270,7 +271,8 @@ def table(r: dict) -> str:
                      f"{s['lockstep_rtf']:>6.2f} {s['reflex_latency_p50_us']:>13.1f} "
                      f"{s['reflex_latency_p99_us']:>13.1f} {s['frames_skipped']:>7}")
     m = r["meta"]
-    lines.append(f"\n{m['cores']} cores, {m['cpu_model']}, load {m['load_avg_at_start'][0]:.1f} at start; "
+    lines.append(f"\n{m['cores']} cores, {m['cpu_model']}, load {m['load_avg_at_start'][0]:.1f} at start, "
+                 f"{m['load_avg_at_end'][0]:.1f} at the end (1-min averages); "
                  f"bench took {m['bench_wall_s']} s")
     return "\n".join(lines)
 
