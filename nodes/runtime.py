@@ -160,6 +160,7 @@ class ChannelInbox:
         self._sub: zenoh.Subscriber | None = session.declare_subscriber(key_expr, RingChannel(capacity))
         self._closed = threading.Event()
         self._waiting = False  # a get() is (about to be) blocked in recv()
+        self._woken = False  # wake() was called; the current or next get() returns None
         self._tick_s = tick_s
         threading.Thread(target=self._ticker, name=f"wake {key_expr}", daemon=True).start()
 
@@ -169,7 +170,8 @@ class ChannelInbox:
                               allowed_destination=zenoh.Locality.SESSION_LOCAL)
 
     def wake(self) -> None:
-        """Make a ``get`` that is blocked now return None at once."""
+        """Make the ``get`` that is blocked now, or else the next one, return None at once."""
+        self._woken = True
         if self._waiting and not self._closed.is_set():
             self._put_wake(_WAKE)
 
@@ -190,20 +192,26 @@ class ChannelInbox:
     def get(self, timeout: float | None = None) -> Received | None:
         """The next sample, waiting up to about ``timeout`` s (None: forever).
 
-        Returns None when the time is up (up to ``tick_s`` late), when ``wake()`` was called,
-        or when the inbox is closed.
+        Returns None when the time is up (up to ``tick_s`` late), when ``wake()`` was called
+        (during the wait or since the last ``get``), or when the inbox is closed.
         """
         sub = self._sub
         if sub is None:
             return None
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
+            if self._woken:
+                self._woken = False
+                return None
             if deadline is not None and deadline <= time.monotonic():
                 sample = sub.try_recv()
                 if sample is None:
                     return None
             else:
                 self._waiting = True
+                if self._woken:  # woken between the check above and now: it put no sample
+                    self._waiting = False
+                    continue
                 try:
                     sample = sub.recv()
                 except zenoh.ZError:  # undeclared or session closed
@@ -214,6 +222,7 @@ class ChannelInbox:
             if tag is None:
                 return Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
             if tag == _WAKE:
+                self._woken = False
                 return None
 
     def drain(self) -> list[Received]:

@@ -33,9 +33,11 @@ def test_limbs_notice_a_killed_plant_and_wait_or_exit() -> None:
         for limb in (waiter, quitter):
             limb.wait_line("up:", 20)
         deadline = time.monotonic() + 10
-        while obs.commands_after("left_arm", 0) < 100 and time.monotonic() < deadline:
+        while min(obs.commands_after(lb, 0) for lb in ("left_arm", "right_arm")) < 100 \
+                and time.monotonic() < deadline:  # both: one may have found the plant later
             time.sleep(0.05)
         assert obs.commands_after("right_arm", 0) >= 100, cl.dump()
+        assert obs.commands_after("left_arm", 0) >= 100, cl.dump()
 
         t_kill = time.time_ns()
         plant.signal(signal.SIGKILL)

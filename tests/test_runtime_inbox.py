@@ -63,6 +63,15 @@ def test_channel_inbox_wake_and_stop_end_a_blocked_get(pair) -> None:
         assert time.monotonic() - t0 < 1.0
 
 
+def test_a_stop_while_nobody_waits_ends_the_next_get(pair) -> None:
+    rt, _ = pair
+    box = rt.channel_inbox(KEY)
+    rt.stop.set()  # the loop is busy elsewhere: no get is waiting
+    t0 = time.monotonic()
+    assert box.get(timeout=30.0) is None
+    assert time.monotonic() - t0 < 0.5
+
+
 def test_channel_inbox_drain_skips_wake_ups(pair) -> None:
     rt, peer = pair
     box = rt.channel_inbox(KEY)
