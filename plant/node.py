@@ -76,14 +76,41 @@ class LimbChannel:
     last_seq: int = -1  # seq of the newest command taken
 
 
+class TickTimes:
+    """Wall time (s) of the last ``window`` ticks: the whole period and its phases.
+
+    Phases: publishing the frames (with the previous tick's bookkeeping), collecting the
+    answers (lockstep: the round trip through the controllers; realtime: the pacing), and
+    gating + the driver's write/read. A fixed ring, so a plant that runs for hours does not
+    grow (a list per tick grew by ~60 MB an hour per series at 500 Hz).
+    """
+
+    NAMES = ("period", "publish", "collect", "step")
+
+    def __init__(self, window: int = 1 << 18) -> None:
+        self._rows = np.zeros((window, len(self.NAMES)))
+        self._n = 0
+
+    def add(self, period: float, publish: float, collect: float, step: float) -> None:
+        row = self._rows[self._n % len(self._rows)]
+        row[0], row[1], row[2], row[3] = period, publish, collect, step
+        self._n += 1
+
+    def series(self, name: str) -> np.ndarray:
+        """The kept values of one series, oldest first, without the run's first tick (it
+        includes the start-up)."""
+        w = len(self._rows)
+        col = self._rows[:, self.NAMES.index(name)]
+        if self._n <= w:
+            return col[1:self._n].copy()
+        start = self._n % w
+        return np.concatenate((col[start:], col[:start]))
+
+
 @dataclass
 class TickStats:
     ticks: int = 0
-    periods: list[float] = field(default_factory=list)
-    #: wall time per tick of each phase (s): publishing the frames, collecting the answers
-    #: (lockstep: the round trip through the controllers), gating + the driver's write/read
-    phases: dict[str, list[float]] = field(
-        default_factory=lambda: {"publish": [], "collect": [], "step": []})
+    times: TickTimes = field(default_factory=TickTimes)
     deadline_misses: int = 0
     stale_commands: int = 0
     rejected_commands: int = 0
@@ -371,7 +398,6 @@ class Plant:
             wall0 = time.monotonic()
             cpu0 = time.process_time()
             last_wall = wall0
-            phases = self.stats.phases
             n_ticks = round(self.cfg.duration_s * self.desc.control_hz) if self.cfg.duration_s > 0 else -1
             while not self.rt.stop and seq != n_ticks:
                 t = seq * self.dt
@@ -388,10 +414,8 @@ class Plant:
                 self.driver.write(t, self.dt, commands)
                 states = self.driver.read(t + self.dt, self.dt)
                 now = time.monotonic()
-                self.stats.periods.append(now - last_wall)
-                phases["publish"].append(published - last_wall)
-                phases["collect"].append(collected - published)
-                phases["step"].append(now - collected)
+                self.stats.times.add(now - last_wall, published - last_wall, collected - published,
+                                     now - collected)
                 last_wall = now
                 seq += 1
                 self.stats.ticks = seq
@@ -420,7 +444,7 @@ class Plant:
         print(f"[plant] latency log: {len(rows)} commands -> {self.cfg.latency_log}", flush=True)
 
     def _report(self) -> None:
-        periods = np.asarray(self.stats.periods[1:]) * 1e6
+        periods = self.stats.times.series("period") * 1e6
         summary = {
             "ticks": self.stats.ticks,
             "sim_time_s": self.stats.ticks * self.dt,
@@ -438,9 +462,9 @@ class Plant:
                                          for q, p in (("p50", 50), ("p99", 99), ("max", 100))}
             # publish includes the previous tick's bookkeeping; realtime's collect is the pacing
             summary["tick_phase_us"] = {
-                name: {"p50": round(float(np.percentile(v[1:], 50)) * 1e6, 1),
-                       "mean": round(float(np.mean(v[1:])) * 1e6, 1)}
-                for name, v in self.stats.phases.items() if len(v) > 1}
+                name: {"p50": round(float(np.percentile(v, 50)) * 1e6, 1),
+                       "mean": round(float(np.mean(v)) * 1e6, 1)}
+                for name in TickTimes.NAMES[1:] if (v := self.stats.times.series(name)).size}
         print(f"[plant] summary {json.dumps(summary)}", flush=True)
 
 
