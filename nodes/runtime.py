@@ -134,7 +134,7 @@ _TICK, _WAKE = b"musclenet-tick", b"musclenet-wake"
 class ChannelInbox:
     """Samples of one key expression, received by the main thread itself.
 
-    The main thread blocks in the subscription's ``FifoChannel.recv()``, so Zenoh's receive
+    The main thread blocks in the subscription's channel (``recv()``), so Zenoh's receive
     thread hands a sample straight to it. The callback path (``Inbox``) costs one more
     thread wake-up and a GIL hand-over per sample (a Python thread runs the callback, which
     then wakes the main thread); see docs/performance.md for what that bought.
