@@ -8,7 +8,7 @@ context manager and always closes the session (a Zenoh session left open hangs t
 ``Inbox`` hands samples from Zenoh's callback thread to the node's main loop through a
 thread-safe queue, so the main loop can block with a timeout instead of spinning.
 ``ChannelInbox`` is the fast path for a loop's hot input: the main thread itself blocks in
-the subscription's FIFO, with no Python callback thread in between.
+the subscription's channel, with no Python callback thread in between.
 """
 from __future__ import annotations
 
