@@ -181,6 +181,10 @@ class ChannelInbox:
                 self._put_wake(_TICK)
 
     @staticmethod
+    def _received(sample: zenoh.Sample) -> Received:
+        return Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
+
+    @staticmethod
     def _tag(sample: zenoh.Sample) -> bytes | None:
         """_TICK/_WAKE for our wake-up samples, None for data."""
         att = sample.attachment
@@ -220,7 +224,7 @@ class ChannelInbox:
                     self._waiting = False
             tag = self._tag(sample)
             if tag is None:
-                return Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
+                return self._received(sample)
             if tag == _WAKE:
                 self._woken = False
                 return None
@@ -234,7 +238,7 @@ class ChannelInbox:
             if sample is None:
                 break
             if self._tag(sample) is None:
-                out.append(Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+                out.append(self._received(sample))
         return out
 
     def undeclare(self) -> None:

@@ -232,7 +232,6 @@ _SENSOR_FIELDS = ("limb", "seq", "t", "stamp_ns", "tension", "length", "joint_an
 _COMMAND_FIELDS = ("limb", "seq", "t", "stamp_ns", "ref_length", "frame_stamp_ns", "base_seq", "n_active")
 _packb = msgpack.packb
 _new = object.__new__
-_set = object.__setattr__
 
 
 def _layout_ok(cls: type[Message], names: tuple[str, ...]) -> bool:
@@ -243,9 +242,13 @@ def _f8(value: Any) -> bytes:
     return np.ascontiguousarray(value, dtype=_F8).tobytes()
 
 
-def _encode_sensor_frame(m: SensorFrame) -> bytes:
+def _require_limb_name(m: SensorFrame | MuscleCommand) -> None:
     if not is_name(m.limb):
-        raise SchemaError(f"SensorFrame.limb must be a name (1-63 of a-z 0-9 _ -), got {m.limb!r}")
+        raise SchemaError(f"{m.TYPE}.limb must be a name (1-63 of a-z 0-9 _ -), got {m.limb!r}")
+
+
+def _encode_sensor_frame(m: SensorFrame) -> bytes:
+    _require_limb_name(m)
     return _packb({"type": "SensorFrame", "v": list(SCHEMA_VERSION), "limb": m.limb, "seq": int(m.seq),
                    "t": float(m.t), "stamp_ns": int(m.stamp_ns), "tension": _f8(m.tension),
                    "length": _f8(m.length), "joint_angle": _f8(m.joint_angle),
@@ -253,8 +256,7 @@ def _encode_sensor_frame(m: SensorFrame) -> bytes:
 
 
 def _encode_muscle_command(m: MuscleCommand) -> bytes:
-    if not is_name(m.limb):
-        raise SchemaError(f"MuscleCommand.limb must be a name (1-63 of a-z 0-9 _ -), got {m.limb!r}")
+    _require_limb_name(m)
     return _packb({"type": "MuscleCommand", "v": list(SCHEMA_VERSION), "limb": m.limb, "seq": int(m.seq),
                    "t": float(m.t), "stamp_ns": int(m.stamp_ns), "ref_length": _f8(m.ref_length),
                    "frame_stamp_ns": int(m.frame_stamp_ns), "base_seq": int(m.base_seq),
@@ -286,24 +288,10 @@ def _arrays(blobs: tuple[Any, ...]) -> list[np.ndarray] | None:
     return out
 
 
-def _known_name(value: Any) -> bool:
-    """``is_name`` for the few limb names a process sees, remembered (bounded)."""
-    if value in _NAMES_SEEN:
-        return True
-    if type(value) is str and is_name(value):
-        if len(_NAMES_SEEN) < 256:
-            _NAMES_SEEN.add(value)
-        return True
-    return False
-
-
-_NAMES_SEEN: set[str] = set()
-
-
 def _decode_sensor_frame(body: dict[str, Any]) -> SensorFrame | None:
     g = body.get
     limb, seq, t, stamp, base_seq = g("limb"), g("seq"), g("t"), g("stamp_ns"), g("base_seq", -1)
-    if not (type(limb) is str and _known_name(limb) and _int_in(seq, 0) and type(t) is float
+    if not (type(limb) is str and is_name(limb) and _int_in(seq, 0) and type(t) is float
             and math.isfinite(t) and _int_in(stamp, _INT64_MIN) and _int_in(base_seq, -1)):
         return None
     arrays = _arrays((g("tension"), g("length"), g("joint_angle"), g("ref_length")))
@@ -322,7 +310,7 @@ def _decode_muscle_command(body: dict[str, Any]) -> MuscleCommand | None:
     g = body.get
     limb, seq, t, stamp = g("limb"), g("seq"), g("t"), g("stamp_ns")
     frame_stamp, base_seq, n_active = g("frame_stamp_ns", 0), g("base_seq", -1), g("n_active", 0)
-    if not (type(limb) is str and _known_name(limb) and _int_in(seq, 0) and type(t) is float
+    if not (type(limb) is str and is_name(limb) and _int_in(seq, 0) and type(t) is float
             and math.isfinite(t) and _int_in(stamp, _INT64_MIN) and _int_in(frame_stamp, _INT64_MIN)
             and _int_in(base_seq, -1) and _int_in(n_active, 0)):
         return None
