@@ -156,11 +156,12 @@ def run(args: argparse.Namespace) -> int:
         except (ValueError, KeyError) as exc:
             print(f"musclenet posture: {exc}", flush=True)
             return 2
-        # Frames of every limb on one channel the main loop blocks on (no callback thread);
-        # a frame of a limb this node does not serve is ignored by its key.
-        frames = rt.channel_inbox(f"{rt.opts.root}/{rt.opts.robot}/*/{keys.SENSORS}",
-                                  wake_key=rt.key(limbs[0], keys.SENSORS))
+        # Frames on one channel the main loop blocks on (no callback thread): one limb's key,
+        # or every limb's (a frame of a limb this node does not serve is ignored by its key).
         served = {rt.key(name, keys.SENSORS) for name in limbs}
+        one = rt.key(limbs[0], keys.SENSORS)
+        frames = rt.channel_inbox(one if len(limbs) == 1 else
+                                  f"{rt.opts.root}/{rt.opts.robot}/*/{keys.SENSORS}", wake_key=one)
         targets = rt.inbox(*(rt.key(name, keys.TARGET) for name in limbs))
         for name in limbs:
             rt.publisher(rt.key(name, keys.BASE), realtime=True)
