@@ -8,7 +8,7 @@ Receive modes (both sides use the same one):
 
 * ``poll``: ``FifoChannel`` + ``try_recv()`` spinning in the main thread. No thread hand-off,
   no wake-up: the floor for a Python process (it burns a core, so no node does this).
-* ``callback``: a Zenoh callback puts the sample on a ``queue.SimpleQueue`` and the main
+* ``callback``: a Zenoh callback puts the sample on a ``queue.Queue`` (as ``Inbox``) and the main
   thread blocks in ``get(timeout)``, what ``nodes/runtime.Inbox`` does (the nodes' side inputs).
 * ``recv``: ``FifoChannel`` + blocking ``recv()`` in the main thread, what
   ``nodes/runtime.ChannelInbox`` does (the nodes' hot inputs: frames, lockstep commands).
@@ -38,7 +38,7 @@ class _Rx:
     def __init__(self, session: zenoh.Session, key: str, mode: str) -> None:
         self.mode = mode
         if mode == "callback":
-            self.q: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+            self.q: queue.Queue[bytes] = queue.Queue()
             self.sub = session.declare_subscriber(key, lambda s: self.q.put(s.payload.to_bytes()))
         else:
             self.sub = session.declare_subscriber(key, FifoChannel(1024))

@@ -6,7 +6,9 @@ declares the node's liveliness token and ``info`` queryable, publishes ``NodeEve
 context manager and always closes the session (a Zenoh session left open hangs the exit).
 
 ``Inbox`` hands samples from Zenoh's callback thread to the node's main loop through a
-thread-safe queue, so the main loop can block with a timeout instead of spinning.
+``queue.Queue``, so the main loop can block with a timeout instead of spinning. (Not a
+``queue.SimpleQueue``: on CPython 3.11 and 3.12 its ``get(timeout)`` can wait until the next
+``put`` instead of until the timeout, which froze a realtime plant; see ``Inbox``.)
 ``ChannelInbox`` is the fast path for a loop's hot input: the main thread itself blocks in
 the subscription's channel, with no Python callback thread in between.
 """
@@ -86,22 +88,35 @@ class Inbox:
 
     For a liveliness subscription the payload is ``b"PUT"`` (token appeared) or
     ``b"DELETE"`` (token gone).
+
+    The queue is a ``queue.Queue`` (a deque under a ``threading.Condition``), whose timed
+    wait ends at its deadline on every supported Python. ``queue.SimpleQueue.get(timeout)``
+    does not on CPython 3.11/3.12: when the wait is interrupted (a signal, EINTR) and the
+    getter resumes past its deadline, it recomputes a negative timeout, which the C lock
+    takes as "wait forever", so the get returns only at the next ``put``. A realtime plant
+    parked that way for good (its next put was a limb's answer to a frame it never sent);
+    ``tests/test_inbox_deadline.py`` reproduces it. A ``put`` + ``get`` costs ~1 µs more
+    than with ``SimpleQueue``, nothing next to a tick (docs/performance.md).
     """
 
     def __init__(self, key_expr: str, wakes: ChannelInbox | None = None) -> None:
-        self._queue: queue.SimpleQueue[Received] = queue.SimpleQueue()
+        self._queue: queue.Queue[Received] = queue.Queue()
         self.key_expr = key_expr
         self._subs: list[zenoh.Subscriber] = []
         self._wakes = wakes
 
-    def on_sample(self, sample: zenoh.Sample) -> None:
-        self._queue.put(Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+    def put(self, rx: Received) -> None:
+        """Queue one sample (what Zenoh's callbacks do; tests may call it directly)."""
+        self._queue.put(rx)
         if self._wakes is not None:
             self._wakes.wake()
 
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        self.put(Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+
     def on_token(self, sample: zenoh.Sample) -> None:
         kind = b"DELETE" if sample.kind == zenoh.SampleKind.DELETE else b"PUT"
-        self._queue.put(Received(str(sample.key_expr), kind, time.time_ns()))
+        self.put(Received(str(sample.key_expr), kind, time.time_ns()))
 
     def get(self, timeout: float | None = None) -> Received | None:
         """The next sample, waiting up to ``timeout`` seconds (None: forever)."""

@@ -57,8 +57,8 @@ class ControllerRegistry:
     robot: str
     query_timeout: float = 2.0
     nodes: dict[str, Controller] = field(default_factory=dict)
-    _changes: queue.SimpleQueue[Change] = field(default_factory=queue.SimpleQueue)
-    _todo: queue.SimpleQueue[tuple[str, str] | None] = field(default_factory=queue.SimpleQueue)
+    _changes: queue.Queue[Change] = field(default_factory=queue.Queue)
+    _todo: queue.Queue[tuple[str, str] | None] = field(default_factory=queue.Queue)
 
     def start(self) -> None:
         self._worker = threading.Thread(target=self._query_loop, name="controller-info", daemon=True)
