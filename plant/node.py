@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from musclenet.nodes.loop_monitor import LoopMonitor
 from musclenet.nodes.runtime import ChannelInbox, Inbox, NodeRuntime, Received
 from musclenet.plant.controllers import ControllerRegistry
 from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription
@@ -44,6 +45,13 @@ CLOCKS = ("realtime", "lockstep")
 UNRESPONSIVE_POLICIES = ("continue", "stop")
 #: exit code of a plant that stopped the run because a controller failed (--on-unresponsive stop)
 EXIT_CONTROLLER_FAILED = 3
+#: a realtime tick whose period exceeds this many control periods is an overrun (an event)
+OVERRUN_PERIODS = 10
+#: the loop not ticking for this long is a stall, reported from the loop monitor's thread
+STALL_S = 1.0
+#: ticks whose publish times the realtime watchdog remembers (a limb silent for longer than
+#: this many ticks is silent for at least that long, which is far beyond any watchdog)
+_PUBLISHED_RING = 4096
 
 
 @dataclass
@@ -116,6 +124,7 @@ class TickStats:
     rejected_commands: int = 0
     applied_commands: int = 0
     disturbances: int = 0
+    tick_overruns: int = 0  # realtime ticks longer than OVERRUN_PERIODS periods
 
 
 class Plant:
@@ -139,6 +148,12 @@ class Plant:
         self._limb_index: dict[str, int] = {}
         self.loop_wall_s = 0.0
         self.loop_cpu_s = 0.0
+        #: wall time each realtime tick's frames went out (ring by seq): a limb's silence is
+        #: counted from the first frame it left unanswered, so the plant's own late ticks
+        #: (load, a stall) do not count against a limb that had nothing to answer
+        self._published_wall = np.zeros(_PUBLISHED_RING)
+        self._last_overrun_report = -1e9
+        self.monitor: LoopMonitor | None = None
 
     def info(self) -> PlantInfo:
         return PlantInfo(robot=self.desc.robot, limbs=self.desc.limbs, control_hz=self.desc.control_hz,
@@ -296,6 +311,7 @@ class Plant:
         due = self._owed(seq)
         deadline = time.monotonic() + self.cfg.deadline_s
         while due and not self.rt.stop:
+            self._beat()
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 self._missed(seq, t, due)
@@ -329,6 +345,7 @@ class Plant:
 
     def _collect_realtime(self, seq: int, t: float, wall_deadline: float) -> None:
         while not self.rt.stop:
+            self._beat()
             remaining = wall_deadline - time.monotonic()
             if remaining <= 0:
                 break
@@ -337,15 +354,28 @@ class Plant:
                 self._take_answer(rx, seq, t, lockstep=False)
         self._poll_registry(seq, t)
 
+    def _beat(self) -> None:
+        if self.monitor is not None:
+            self.monitor.beat()
+
+    def _silent_s(self, ch: LimbChannel, seq: int, now: float) -> float:
+        """Realtime: wall time since the first frame ``ch`` has not answered went out."""
+        first_unanswered = max(ch.last_seq + 1, seq - _PUBLISHED_RING + 1)
+        if first_unanswered > seq:
+            return 0.0
+        return now - float(self._published_wall[first_unanswered % _PUBLISHED_RING])
+
     def _watchdog(self, seq: int, t: float) -> None:
         # on the plant's clock: sim time in lockstep (a tick whose answers took long in wall
-        # time must not change the run), the wall clock in realtime
+        # time must not change the run); in realtime the wall time since the first frame the
+        # limb left unanswered was sent (not since its last command: a plant that was itself
+        # late gave the limb nothing to answer)
         lockstep = self.cfg.clock == "lockstep"
         now = time.monotonic()
         for ch in self.limbs.values():
             if not ch.got_command or ch.held:
                 continue
-            silent = (seq - ch.last_seq) * self.dt if lockstep else now - ch.last_cmd_wall
+            silent = (seq - ch.last_seq) * self.dt if lockstep else self._silent_s(ch, seq, now)
             if silent > self.cfg.watchdog_s:
                 self._hold(ch, "watchdog_hold", seq, t)
                 if not lockstep:  # lockstep decides by its deadlines
@@ -378,6 +408,7 @@ class Plant:
                                 length=s.length, joint_angle=s.joint_angle,
                                 ref_length=ch.gate.applied, base_seq=ch.base_seq)
             self.rt.publish(ch.sensors_key, frame, realtime=True)
+        self._published_wall[seq % _PUBLISHED_RING] = time.monotonic()
 
     # -- main loop --------------------------------------------------------------------------
     def run(self) -> int:
@@ -399,7 +430,10 @@ class Plant:
             cpu0 = time.process_time()
             last_wall = wall0
             n_ticks = round(self.cfg.duration_s * self.desc.control_hz) if self.cfg.duration_s > 0 else -1
+            self.monitor = LoopMonitor(self._monitor_report, lambda: bool(self.rt.stop), stall_s=STALL_S)
+            self.monitor.start()
             while not self.rt.stop and seq != n_ticks:
+                self._beat()
                 t = seq * self.dt
                 self._publish_frames(seq, t, states)
                 published = time.monotonic()
@@ -416,10 +450,13 @@ class Plant:
                 now = time.monotonic()
                 self.stats.times.add(now - last_wall, published - last_wall, collected - published,
                                      now - collected)
+                if not lockstep and now - last_wall > OVERRUN_PERIODS * self.dt:
+                    self._overrun(seq, t, now - last_wall)
                 last_wall = now
                 seq += 1
                 self.stats.ticks = seq
                 self.rt.maybe_status(t)
+            self.monitor.close()
             self.loop_wall_s = time.monotonic() - wall0
             self.loop_cpu_s = time.process_time() - cpu0  # every thread of the process
             self.rt.event("plant_stopped", f"stopped after {seq} ticks ({seq * self.dt:.3f} s sim, "
@@ -428,12 +465,30 @@ class Plant:
             self.rt.maybe_status(seq * self.dt, force=True)
             return self.exit_code
         finally:
+            if self.monitor is not None:
+                self.monitor.close()
             self.driver.deactivate()
             self.driver.close()
             if hasattr(self, "registry"):
                 self.registry.stop()
             self._report()
             self._write_latency_log()
+
+    def _monitor_report(self, kind: str, text: str, level: str, data: dict[str, float]) -> None:
+        """The loop monitor's reports, from its thread: events like any other."""
+        self.rt.event(kind, text, level, seq=self.stats.ticks, t=self.stats.ticks * self.dt, data=data)
+
+    def _overrun(self, seq: int, t: float, period: float) -> None:
+        """A realtime tick far longer than its period: counted; an event at most once a second."""
+        self.stats.tick_overruns += 1
+        self.rt.counters["tick_overruns"] += 1
+        now = time.monotonic()
+        if now - self._last_overrun_report >= 1.0:
+            self._last_overrun_report = now
+            self.rt.event("tick_overrun", f"tick {seq} took {period * 1e3:.1f} ms (period "
+                          f"{self.dt * 1e3:g} ms; {self.stats.tick_overruns} overruns so far)", "warn",
+                          seq=seq, t=t, data={"duration_s": round(period, 6),
+                                              "count": float(self.stats.tick_overruns)})
 
     def _write_latency_log(self) -> None:
         if self._latency is None:
@@ -455,6 +510,8 @@ class Plant:
             "rejected_commands": self.stats.rejected_commands,
             "applied_commands": self.stats.applied_commands,
             "disturbances": self.stats.disturbances,
+            "tick_overruns": self.stats.tick_overruns,
+            "stalls": self.monitor.stalls if self.monitor is not None else 0,
             "dropped": {k: v for k, v in self.rt.counters.items() if k.startswith("dropped_")},
         }
         if periods.size:

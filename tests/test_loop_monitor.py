@@ -1,0 +1,131 @@
+"""The loop monitor: stalls reported once with their length, a stuck stop forced to end.
+
+Unit tests drive ``check(now)`` with their own clock; the process tests serve a mock driver
+whose write blocks (``tests/stall_driver.py``) with the real ``musclenet plant``.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from net_helpers import PY, Proc, free_port
+
+from musclenet.nodes.loop_monitor import EXIT_STUCK, LoopMonitor
+
+TESTS = Path(__file__).resolve().parent
+
+
+class Log:
+    def __init__(self) -> None:
+        self.rows: list[tuple[str, str, dict[str, float]]] = []
+        self.exits = 0
+
+    def report(self, kind: str, _text: str, level: str, data: dict[str, float]) -> None:
+        self.rows.append((kind, level, data))
+
+    def kinds(self) -> list[str]:
+        return [r[0] for r in self.rows]
+
+
+def _monitor(log: Log, stop: list[bool]) -> LoopMonitor:
+    def force() -> None:
+        log.exits += 1
+
+    return LoopMonitor(log.report, lambda: stop[0], stall_s=1.0, stop_grace_s=3.0, force_exit=force)
+
+
+def test_a_stall_is_reported_once_then_its_end_with_its_length() -> None:
+    log, stop = Log(), [False]
+    mon = _monitor(log, stop)
+    t0 = mon.last_beat
+    mon.check(t0 + 0.9)
+    assert log.rows == []  # within stall_s: nothing
+    mon.check(t0 + 1.2)
+    mon.check(t0 + 2.0)
+    assert log.kinds() == ["loop_stalled"] and log.rows[0][1] == "error"
+    assert log.rows[0][2]["gap_s"] == pytest.approx(1.2)
+    mon.last_beat = t0 + 2.5  # the loop ticks again
+    mon.check(t0 + 2.6)
+    assert log.kinds() == ["loop_stalled", "loop_resumed"]
+    assert log.rows[1][2]["stall_s"] == pytest.approx(2.5)
+    assert mon.stalls == 1 and mon.longest_stall_s == pytest.approx(2.5)
+    mon.check(t0 + 4.0)  # 1.5 s since the last beat: a second stall
+    assert log.kinds()[-1] == "loop_stalled" and mon.stalls == 2
+    assert log.exits == 0
+
+
+def test_a_stop_the_loop_never_sees_forces_the_exit_after_the_grace() -> None:
+    log, stop = Log(), [False]
+    mon = _monitor(log, stop)
+    t0 = mon.last_beat
+    stop[0] = True
+    mon.check(t0 + 0.1)  # the stop is seen here
+    mon.check(t0 + 3.0)
+    assert log.exits == 0  # not yet 3 s since the stop was seen
+    mon.check(t0 + 3.2)
+    assert log.kinds()[-1] == "stop_forced" and log.exits == 1
+
+
+def test_a_loop_that_keeps_ticking_after_a_stop_is_not_forced() -> None:
+    log, stop = Log(), [True]
+    mon = _monitor(log, stop)
+    t0 = mon.last_beat
+    for k in range(1, 60):
+        mon.last_beat = t0 + 0.1 * k  # a slow but live shutdown
+        mon.check(t0 + 0.1 * k + 0.05)
+    assert log.exits == 0 and "stop_forced" not in log.kinds()
+
+
+def test_the_thread_reports_a_real_stall() -> None:
+    log = Log()
+    with LoopMonitor(log.report, lambda: False, stall_s=0.2, check_s=0.02) as mon:
+        time.sleep(0.5)  # no beats
+        assert "loop_stalled" in log.kinds()
+        mon.beat()
+        time.sleep(0.1)
+    assert log.kinds()[:2] == ["loop_stalled", "loop_resumed"]
+
+
+def _plant(*sets: str, clock: str = "realtime") -> Proc:
+    port = free_port()
+    argv = [PY, "-m", "musclenet.nodes.cli", "plant", "--driver", "stall_driver:StallDriver",
+            "--clock", clock, "--listen", f"tcp/127.0.0.1:{port}",
+            *[a for s in sets for a in ("--set", s)]]
+    env = {"PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
+    return Proc("plant", argv, env=env)
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="signals and process groups as on Linux")
+def test_a_plant_whose_driver_hangs_for_good_reports_it_and_still_stops() -> None:
+    plant = _plant("stall_at=0.2", "stall_s=inf")
+    try:
+        plant.wait_line("[plant] running", 30)
+        line = plant.wait_line("loop_stalled", 10)
+        assert "error" in line
+        t0 = time.monotonic()
+        plant.signal(signal.SIGINT)
+        rc = plant.wait(15)
+        assert rc == EXIT_STUCK, plant.output
+        assert time.monotonic() - t0 < 8.0
+        assert "stop_forced" in plant.output
+    finally:
+        plant.stop()
+
+
+def test_a_plant_that_stalls_once_reports_the_stall_and_its_end_then_goes_on() -> None:
+    plant = _plant("stall_at=0.2", "stall_s=1.5")
+    try:
+        plant.wait_line("[plant] running", 30)
+        assert "error" in plant.wait_line("loop_stalled", 10)
+        assert "1." in plant.wait_line("loop_resumed", 10)  # a stall of about 1.5 s
+        assert "tick_overrun" in plant.output
+        plant.signal(signal.SIGINT)
+        assert plant.wait(15) == 0, plant.output
+        summary = plant.wait_line("[plant] summary", 1)
+        assert '"stalls": 1' in summary and '"tick_overruns": ' in summary
+    finally:
+        plant.stop()
