@@ -29,6 +29,7 @@ from musclenet.nodes.launch_config import (
     ProcessConfig,
     python_executable,
 )
+from musclenet.nodes.progress import ProgressWatch
 
 _TICK = 0.01  # seconds between polls of the children
 _MAX_BACKOFF = 5.0
@@ -156,11 +157,14 @@ class ProcessResult:
     killed: bool  # SIGKILLed because it outlived the grace period
     stopped: bool  # it was still running when the launcher asked everything to stop
     pid: int | None  # pid of its last incarnation
+    stalls: int = 0  # times it was seen to stop making progress (nodes/progress.py)
 
     def describe(self) -> str:
         if self.returncode is None:
             return "did not start"
         text = describe_returncode(self.returncode)
+        if self.stalls:
+            text += f", stalled {self.stalls}x"
         if self.killed:
             text += " (after the grace period)"
         elif self.stopped:
@@ -196,6 +200,7 @@ class _Child:
         self.start_error: str | None = None
         self.stopped = False
         self.killed = False
+        self.progress = ProgressWatch()
 
     @property
     def running(self) -> bool:
@@ -268,7 +273,8 @@ class Supervisor:
             if child.reader is not None:
                 child.reader.join(timeout=1.0)
         results = [ProcessResult(c.proc.name, c.final, c.restarts, c.killed, c.stopped,
-                                 c.popen.pid if c.popen else None) for c in self.children]
+                                 c.popen.pid if c.popen else None, c.progress.stalls)
+                   for c in self.children]
         code = 1 if self._failure else 0
         result = LaunchResult(code, self._failure or reason, results, self.hub,
                               time.monotonic() - t0)
@@ -296,6 +302,8 @@ class Supervisor:
                     rc = child.popen.poll()
                     if rc is not None:
                         self._on_exit(child, rc, now)
+                    elif (news := child.progress.poll(child.popen.pid, now)) is not None:
+                        self._progress_news(child, news)
             if self._stopping is not None:
                 if not any(c.running for c in self.children):
                     return self._stopping
@@ -373,11 +381,17 @@ class Supervisor:
             for raw in iter(pipe.readline, b""):
                 text = raw.decode("utf-8", "replace").rstrip("\r\n")
                 self.out.line(child.proc.name, text)
+                if (news := child.progress.on_line(text)) is not None:
+                    self._progress_news(child, news)
                 if marker is not None and not ready.is_set() and marker in text:
                     ready.set()
                     self._wake.set()
         finally:
             pipe.close()
+
+    def _progress_news(self, child: _Child, news: str) -> None:
+        kind = "required process" if child.proc.required or child.proc.main else "process"
+        self.out.say(f"{kind} {child.proc.name!r} {news}")
 
     def _on_exit(self, child: _Child, rc: int, now: float) -> None:
         proc = child.proc
