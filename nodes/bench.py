@@ -278,18 +278,41 @@ def table(r: dict) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, default=Path("bench.json"),
-                        help="JSON results (default bench.json)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="JSON results (default bench.json, or soak.json with --soak)")
     parser.add_argument("--quick", action="store_true", help="a tiny run with the same JSON shape (tests)")
     parser.add_argument("--workdir", type=Path, default=None,
                         help="where the runs' logs/recordings go (default: a temporary directory)")
+    parser.add_argument("--soak", type=float, default=None, metavar="SECONDS",
+                        help="instead: run the realtime network this long with CPU burners beside "
+                             "it and report ticks vs wall time, stalls, watchdog holds, memory and "
+                             "the stop (nodes/bench_soak.py); --out defaults to soak.json")
+    parser.add_argument("--burners", type=int, default=os.cpu_count() or 2,
+                        help="with --soak: processes that each spin a core (default: one per core)")
 
 
 def run(args: argparse.Namespace) -> int:
     workdir = args.workdir or Path(tempfile.mkdtemp(prefix="musclenet-bench-"))
+    if args.soak is not None:
+        return run_soak(args, workdir)
     result = bench(args.quick, workdir, log=lambda s: print(s, flush=True))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1, default=float) + "\n")
+    out = args.out or Path("bench.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1, default=float) + "\n")
     print(table(result))
-    print(f"\nwritten {args.out} (runs in {workdir})")
+    print(f"\nwritten {out} (runs in {workdir})")
     return 0
+
+
+def run_soak(args: argparse.Namespace, workdir: Path) -> int:
+    """``--soak``: exit 0 when the network kept time and stopped cleanly, 1 otherwise."""
+    from musclenet.nodes.bench_soak import soak, soak_table
+
+    result = soak(args.soak, args.burners, workdir, log=lambda s: print(s, flush=True))
+    out = args.out or Path("soak.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1, default=float) + "\n")
+    print(soak_table(result))
+    print(f"\nwritten {out} (runs in {workdir})")
+    kept_time = result["tick_ratio"] >= 0.95 and not result["stalls"]
+    return 0 if kept_time and result["clean_stop"] else 1
