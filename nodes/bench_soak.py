@@ -7,11 +7,11 @@ a core at normal priority beside them. After ``seconds`` of ticking, every node 
 as Ctrl-C would, and must exit 0 within the grace period.
 
 Reported (JSON and a table): ticks against the wall time the plant spent ticking (a plant
-that froze or fell behind for good has fewer), tick overruns, loop stalls, watchdog holds and lost controllers (from the
-plant's events), the impacts applied, each process's resident memory at the start and the
-end, CPU shares, and whether the stop was clean. The freeze of issue 14 (a realtime plant
-parked for good in a timed queue wait) shows here as ticks far below the wall time, a stall,
-and an unclean stop.
+that froze or fell behind for good has fewer), tick overruns, loop stalls, watchdog holds
+and lost controllers (from the plant's events), the impacts applied, each process's
+resident memory at the start and the end, CPU shares, and whether the stop was clean. The
+freeze of issue 14 (a realtime plant parked for good in a timed queue wait) shows here as
+ticks far below the wall time, a stall, and an unclean stop.
 """
 from __future__ import annotations
 
