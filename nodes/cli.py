@@ -13,18 +13,30 @@ from importlib.metadata import version
 
 # name -> (module, one-line help). Order is the order shown by --help.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("musclenet.nodes.demo", "run the demo: plant, both limbs, posture, recorder; writes runs/<id>/"),
-    "plant": ("musclenet.plant.node", "serve a robot driver (MuJoCo sim, mock, or yours) on Zenoh"),
-    "limb": ("musclenet.nodes.limb", "one limb's stretch reflex (one process per limb)"),
-    "posture": ("musclenet.nodes.posture", "base references from postures, with 5 Hz joint-angle feedback"),
-    "scenario": ("musclenet.nodes.scenario", "play a scenario file into the network and trace the run"),
-    "experiment": ("musclenet.nodes.experiment", "rerun the paper's four experiments; table, figures, JSON"),
-    "tune": ("musclenet.nodes.tune", "search reflex parameters for an experiment metric (Optuna, resumable)"),
-    "launch": ("musclenet.nodes.launch", "run the processes of a TOML launch file"),
-    "router": ("musclenet.nodes.router", "a Zenoh router (no zenohd needed) until Ctrl-C"),
-    "record": ("musclenet.nodes.recorder", "record every stream of a robot to Rerun (.rrd, live viewer)"),
-    "bench": ("musclenet.nodes.bench", "measure the reflex loop (latency, lockstep speed, scaling) -> JSON"),
-    "conformance": ("musclenet.nodes.conformance", "check a running plant against the protocol"),
+    "demo": ("musclenet.nodes.launch.demo",
+             "run the demo: plant, both limbs, posture, recorder; writes runs/<id>/"),
+    "plant": ("musclenet.nodes.plant.process",
+              "serve a robot driver (MuJoCo sim, mock, or yours) on Zenoh"),
+    "limb": ("musclenet.nodes.limb.node",
+             "one limb's stretch reflex (one process per limb)"),
+    "posture": ("musclenet.nodes.posture.node",
+                "base references from postures, with 5 Hz joint-angle feedback"),
+    "scenario": ("musclenet.nodes.scenario.node",
+                 "play a scenario file into the network and trace the run"),
+    "experiment": ("musclenet.nodes.lab.experiment.cli",
+                   "rerun the paper's four experiments; table, figures, JSON"),
+    "tune": ("musclenet.nodes.lab.tune.cli",
+             "search reflex parameters for an experiment metric (Optuna, resumable)"),
+    "launch": ("musclenet.nodes.launch.cli",
+               "run the processes of a TOML launch file"),
+    "router": ("musclenet.nodes.launch.router",
+               "a Zenoh router (no zenohd needed) until Ctrl-C"),
+    "record": ("musclenet.nodes.record.recorder",
+               "record every stream of a robot to Rerun (.rrd, live viewer)"),
+    "bench": ("musclenet.nodes.lab.bench.cli",
+              "measure the reflex loop (latency, lockstep speed, scaling) -> JSON"),
+    "conformance": ("musclenet.plant.conformance.network",
+                    "check a running plant against the protocol"),
 }
 
 
@@ -56,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if args.command is None and not argv else 2
     name, rest = argv[0], argv[1:]
     if name in NODE_COMMANDS:
-        from musclenet.nodes.stop_signals import block_stop_signals  # stdlib only
+        from musclenet.protocol.runtime.stop_signals import block_stop_signals  # stdlib only
 
         block_stop_signals()
     module_name, help_ = SUBCOMMANDS[name]

@@ -288,7 +288,7 @@ class ReflexParams(Message):
     while it reflexes; empty = use the limb's default map. ``apply_seq``: the tick from which
     a ``params_set`` takes effect (-1: the next frame the limb receives).
 
-    Since schema 1.1, the further reflex arcs (``nodes/arcs.py``; all off by default, so a
+    Since schema 1.1, the further reflex arcs (``nodes/reflex/arcs.py``; all off by default, so a
     1.0 sender's parameters behave as before). ``enabled`` and the fields above are the
     stretch arc's. Delays (``*_delay``, s, 0 … ``MAX_DELAY``): the arc acts on the sensor
     frame from t − delay. Golgi tendon reflex (``golgi``): while a muscle's tension exceeds
@@ -311,7 +311,7 @@ class ReflexParams(Message):
     c_velocity: float = wire("float", 0.002)
     inhibition: tuple[tuple[int, ...], ...] = wire("int[][]", ())
     apply_seq: int = wire("int", -1)
-    # -- schema 1.1: the further arcs (nodes/arcs.py) --------------------------------------
+    # -- schema 1.1: the further arcs (nodes/reflex/arcs.py) --------------------------------------
     stretch_delay: float = wire("float", 0.0)  # s
     golgi: bool = wire("bool", False)
     golgi_threshold: float = wire("float", 150.0)  # N

@@ -292,7 +292,7 @@ def run_scenario(tmp: Path, scenario: Path, *, duration: float, limbs: tuple[str
     """The full process network in lockstep (MuJoCo plant, a limb process per limb, posture,
     scenario) for one scenario; returns the scenario's trace, its events and the plant output.
     """
-    from musclenet.nodes.trace import load
+    from musclenet.nodes.scenario.trace import load
 
     out = tmp / "run"
     with network() as net:

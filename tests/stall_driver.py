@@ -11,7 +11,7 @@ import threading
 import time
 from collections.abc import Mapping
 
-from musclenet.plant.mock_driver import MockDriver
+from musclenet.plant.drivers.mock import MockDriver
 
 
 class StallDriver(MockDriver):

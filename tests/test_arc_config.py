@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from musclenet.nodes import limb
-from musclenet.nodes.arc_cli import limb_flags
+from musclenet.nodes.limb import node as limb
+from musclenet.nodes.limb.arc_options import limb_flags
 from musclenet.protocol.errors import SchemaError
 from musclenet.protocol.messages import ReflexParams
 

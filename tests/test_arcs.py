@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from musclenet.nodes import arc_golgi, arc_reciprocal
-from musclenet.nodes.arc_delay import DelayLine
-from musclenet.nodes.arc_golgi import GolgiSettings, GolgiState
-from musclenet.nodes.arc_reciprocal import RecipSettings, RecipState
+from musclenet.nodes.reflex import golgi as arc_golgi, reciprocal as arc_reciprocal
+from musclenet.nodes.reflex.delay import DelayLine
+from musclenet.nodes.reflex.golgi import GolgiSettings, GolgiState
+from musclenet.nodes.reflex.reciprocal import RecipSettings, RecipState
 
 DT = 0.002
 

@@ -1,4 +1,4 @@
-"""The arcs composed (nodes/arcs.py): exact sequences, priorities, delays, validation."""
+"""The arcs composed (nodes/reflex/arcs.py): exact sequences, priorities, delays, validation."""
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -6,8 +6,9 @@ from collections.abc import Sequence
 import numpy as np
 import pytest
 
-from musclenet.nodes import arcs, reflex
-from musclenet.nodes.arcs import ArcEvent, ArcResult, ArcSettings, ArcState
+from musclenet.nodes.reflex import arcs
+from musclenet.nodes.reflex import stretch as reflex
+from musclenet.nodes.reflex.arcs import ArcEvent, ArcResult, ArcSettings, ArcState
 from musclenet.protocol.errors import SchemaError
 from musclenet.protocol.messages import ReflexParams, SensorFrame
 

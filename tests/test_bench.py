@@ -12,9 +12,9 @@ import sys
 import numpy as np
 import pytest
 
-from musclenet.nodes import bench
-from musclenet.plant.drivers import make_driver
-from musclenet.plant.synthetic_driver import SyntheticDriver, limb_names
+from musclenet.nodes.lab.bench import cli as bench
+from musclenet.plant.drivers.synthetic import SyntheticDriver, limb_names
+from musclenet.plant.registry import make_driver
 
 
 def test_synthetic_driver_jumps_on_its_timetable() -> None:

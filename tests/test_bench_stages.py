@@ -1,7 +1,7 @@
 """bench_stages: every per-tick stage is timed in every mode (a tiny run)."""
 from __future__ import annotations
 
-from musclenet.nodes import bench_stages
+from musclenet.nodes.lab.bench import stages as bench_stages
 
 
 def test_every_stage_and_mode_is_timed(capsys) -> None:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from musclenet.plant.conformance_checks import (
+from musclenet.plant.conformance.checks import (
     DRIVER_CHECKS,
     assert_passed,
     check_driver,
@@ -20,8 +20,8 @@ from musclenet.plant.conformance_checks import (
     seq_time_issues,
 )
 from musclenet.plant.driver import LimbState
-from musclenet.plant.mock_driver import MockDriver
-from musclenet.plant.mujoco_driver import MujocoDriver
+from musclenet.plant.drivers.mock import MockDriver
+from musclenet.plant.musashi.mujoco_driver import MujocoDriver
 from musclenet.protocol.messages import LimbInfo, PlantInfo, SensorFrame
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "deploy" / "examples"

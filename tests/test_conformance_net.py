@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from musclenet.nodes.conformance import PlantRun, ProbeConfig, check_plant_process, free_port
-from musclenet.nodes.trace import Trace
-from musclenet.plant.conformance_checks import format_table
+from musclenet.nodes.scenario.trace import Trace
+from musclenet.plant.conformance.checks import format_table
+from musclenet.plant.conformance.network import PlantRun, ProbeConfig, check_plant_process, free_port
 from musclenet.protocol.messages import SensorFrame
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "deploy" / "examples"

@@ -5,10 +5,10 @@ from pathlib import Path
 
 import numpy as np
 
-from musclenet.nodes import exp_metrics
-from musclenet.nodes.exp_defs import EXPERIMENTS
-from musclenet.nodes.exp_report import write_table
-from musclenet.nodes.experiment import limb_args
+from musclenet.nodes.lab.experiment import metrics as exp_metrics
+from musclenet.nodes.lab.experiment.cli import limb_args
+from musclenet.nodes.lab.experiment.defs import EXPERIMENTS
+from musclenet.nodes.lab.experiment.report import write_table
 from musclenet.protocol.messages import LimbInfo
 
 INFO = LimbInfo(name="left_arm", muscle_names=("a", "b", "c"), muscle_numbers=(7, 9, 10),

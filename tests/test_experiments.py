@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from musclenet.nodes.demo import default_deploy_dir
-from musclenet.nodes.exp_defs import EXPERIMENTS
-from musclenet.nodes.experiment import run_condition
-from musclenet.nodes.launch_config import LaunchConfig
+from musclenet.nodes.lab.experiment.cli import run_condition
+from musclenet.nodes.lab.experiment.defs import EXPERIMENTS
+from musclenet.nodes.launch.config import LaunchConfig
+from musclenet.nodes.launch.demo import default_deploy_dir
 
 
 def _run(name: str, cond_name: str, tmp: Path, **overrides: float) -> dict:

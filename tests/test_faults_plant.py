@@ -14,8 +14,8 @@ from pathlib import Path
 from fault_helpers import PY, Cluster, Node
 from launch_helpers import kill_all, wait_gone
 
-from musclenet.nodes.bench_net import cpu_seconds
-from musclenet.nodes.supervisor import free_port
+from musclenet.nodes.lab.bench.net import cpu_seconds
+from musclenet.nodes.launch.supervisor import free_port
 from musclenet.protocol.session import NetworkOptions
 
 

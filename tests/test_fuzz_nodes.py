@@ -23,7 +23,7 @@ import time
 import numpy as np
 from net_helpers import ROBOT, ROOT, Collector, key, network, raw_from, wait_until
 
-from musclenet.plant.mock_driver import MockDriver
+from musclenet.plant.drivers.mock import MockDriver
 from musclenet.protocol.codec import MAX_MESSAGE_BYTES, encode
 from musclenet.protocol.messages import (
     BaseReference,

@@ -20,7 +20,7 @@ from collections.abc import Callable
 
 import pytest
 
-from musclenet.nodes.runtime import Inbox, Received
+from musclenet.protocol.runtime.node import Inbox, Received
 
 PUT_PERIOD_S = 0.5
 GET_TIMEOUT_S = 0.0005

@@ -6,8 +6,8 @@ from pathlib import Path
 
 from launch_helpers import write_launch
 
-from musclenet.nodes.launch_config import LaunchConfig
-from musclenet.nodes.supervisor import LaunchResult, Supervisor
+from musclenet.nodes.launch.config import LaunchConfig
+from musclenet.nodes.launch.supervisor import LaunchResult, Supervisor
 
 FOREVER = '''import signal, sys, time
 signal.signal(signal.SIGINT, lambda *a: sys.exit(0))

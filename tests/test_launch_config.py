@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 from launch_helpers import PY, write_launch
 
-from musclenet.nodes.launch_config import LaunchConfig, LaunchConfigError, ProcessConfig
-from musclenet.nodes.supervisor import NetworkConfig, Supervisor, network_flags
+from musclenet.nodes.launch.config import LaunchConfig, LaunchConfigError, ProcessConfig
+from musclenet.nodes.launch.supervisor import NetworkConfig, Supervisor, network_flags
 
 GOOD = '''
 [launch]

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from test_launch import launch, proc
 
-from musclenet.nodes.progress import ProgressWatch, process_state
+from musclenet.nodes.launch.progress import ProgressWatch, process_state
 
 
 def test_a_stall_its_monitor_prints_is_reported_for_a_required_process(tmp_path: Path) -> None:
@@ -53,8 +53,8 @@ def test_a_stopped_process_is_reported_after_a_second(tmp_path: Path) -> None:
 
     from launch_helpers import write_launch
 
-    from musclenet.nodes.launch_config import LaunchConfig
-    from musclenet.nodes.supervisor import Supervisor
+    from musclenet.nodes.launch.config import LaunchConfig
+    from musclenet.nodes.launch.supervisor import Supervisor
 
     out = Out()
     resume_later()

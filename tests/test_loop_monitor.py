@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from net_helpers import PY, Proc, free_port
 
-from musclenet.nodes.loop_monitor import EXIT_STUCK, LoopMonitor
+from musclenet.protocol.runtime.loop_monitor import EXIT_STUCK, LoopMonitor
 
 TESTS = Path(__file__).resolve().parent
 

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from net_helpers import Collector, Net, Proc, key, network, raw_from, serve_plant_info, wait_until
 
-from musclenet.plant.mock_driver import MockDriver
+from musclenet.plant.drivers.mock import MockDriver
 from musclenet.protocol.codec import decode_as, encode
 from musclenet.protocol.messages import (
     MuscleCommand,

@@ -81,7 +81,7 @@ _NUMBERS: list[int] = []
 def trace_muscle_index(number: int) -> int:
     """Index (0-based, the muscle order of the arrays) of the muscle with this paper number."""
     if not _NUMBERS:
-        from musclenet.plant import muscle_table
+        from musclenet.plant.musashi import muscle_table
         _NUMBERS.extend(muscle_table.load().numbers)
     return _NUMBERS.index(number)
 

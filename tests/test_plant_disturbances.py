@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from musclenet.plant.driver import Disturbance, DriverError
-from musclenet.plant.mujoco_driver import MujocoDriver, default_config
+from musclenet.plant.musashi.mujoco_driver import MujocoDriver, default_config
 
 DT = 0.002
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from musclenet.plant.driver import Disturbance, DriverError
-from musclenet.plant.elastic import ElasticElement
-from musclenet.plant.mujoco_driver import MujocoDriver, config_from_options, default_config
+from musclenet.plant.musashi.elastic import ElasticElement
+from musclenet.plant.musashi.mujoco_driver import MujocoDriver, config_from_options, default_config
 
 DT = 0.002  # s, control sample
 

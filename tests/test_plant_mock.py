@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from musclenet.plant.driver import DriverError
-from musclenet.plant.mock_driver import MockDriver
-from musclenet.plant.mujoco_driver import MujocoDriver, default_config
+from musclenet.plant.drivers.mock import MockDriver
+from musclenet.plant.musashi.mujoco_driver import MujocoDriver, default_config
 
 DT = 0.002
 

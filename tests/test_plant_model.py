@@ -5,8 +5,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from musclenet.plant import mjcf_gen, muscle_table
-from musclenet.plant.mujoco_driver import DOFS, LIMBS, XML_PATH, MujocoDriver, default_config
+from musclenet.plant.musashi import mjcf_gen, muscle_table
+from musclenet.plant.musashi.mujoco_driver import DOFS, LIMBS, XML_PATH, MujocoDriver, default_config
 
 POSTURES = [
     (0.0, 0.0, 0.0, 0.0, 0.0),

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from musclenet.nodes.posture_map import ModelMuscleMap
-from musclenet.plant.mujoco_driver import MujocoDriver
+from musclenet.nodes.posture.posture_map import ModelMuscleMap
+from musclenet.plant.musashi.mujoco_driver import MujocoDriver
 
 
 def test_remembered_values_equal_fresh_evaluations() -> None:

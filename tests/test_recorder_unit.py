@@ -9,10 +9,10 @@ import recorder_fixtures as fx
 import rerun as rr
 from rerun.chunk import RrdReader
 
-from musclenet.nodes.arm_view import ArmView
-from musclenet.nodes.blueprint import default_blueprint, panels_for
-from musclenet.nodes.rerun_log import RecordLogger, message_count
-from musclenet.nodes.stream_stats import StreamStats
+from musclenet.nodes.record.arm_view import ArmView
+from musclenet.nodes.record.blueprint import default_blueprint, panels_for
+from musclenet.nodes.record.rerun_log import RecordLogger, message_count
+from musclenet.nodes.record.stream_stats import StreamStats
 from musclenet.protocol import codec
 from musclenet.protocol.errors import ProtocolError
 from musclenet.protocol.messages import NodeEvent, ReflexParams

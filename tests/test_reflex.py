@@ -1,4 +1,4 @@
-"""Exact tick-by-tick behaviour of the stretch-reflex core (nodes/reflex.py), 500 Hz frames."""
+"""Exact tick-by-tick behaviour of the stretch-reflex core (nodes/reflex/stretch.py), 500 Hz frames."""
 from __future__ import annotations
 
 import math
@@ -7,8 +7,15 @@ from collections.abc import Sequence
 import numpy as np
 import pytest
 
-from musclenet.nodes import reflex
-from musclenet.nodes.reflex import ReflexSettings, ReflexState, StepResult, Trigger, step, stretch_estimate
+from musclenet.nodes.reflex import stretch as reflex
+from musclenet.nodes.reflex.stretch import (
+    ReflexSettings,
+    ReflexState,
+    StepResult,
+    Trigger,
+    step,
+    stretch_estimate,
+)
 from musclenet.protocol.errors import NonFiniteError, SchemaError
 from musclenet.protocol.messages import ReflexParams, SensorFrame
 

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import rerun as rr
 
-from musclenet.nodes.rerun_log import RecordLogger
-from musclenet.nodes.trace import Trace
+from musclenet.nodes.record.rerun_log import RecordLogger
+from musclenet.nodes.scenario.trace import Trace
 from musclenet.plant.driver import DriverError
-from musclenet.plant.drivers import resolve
-from musclenet.plant.replay_driver import ReplayDriver, load, load_rrd, load_trace
+from musclenet.plant.drivers.replay import ReplayDriver, load, load_rrd, load_trace
+from musclenet.plant.registry import resolve
 from musclenet.protocol.codec import encode
 from musclenet.protocol.messages import SensorFrame
 

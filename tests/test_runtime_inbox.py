@@ -13,7 +13,7 @@ import pytest
 import zenoh
 from net_helpers import free_port, wait_until
 
-from musclenet.nodes.runtime import NodeRuntime
+from musclenet.protocol.runtime.node import NodeRuntime
 from musclenet.protocol.session import NetworkOptions, open_session
 
 KEY = "musclenet/musashi/left_arm/sensors"

@@ -24,7 +24,7 @@ import pytest
 import zenoh
 from fault_helpers import REPO, Cluster
 
-from musclenet.nodes.supervisor import free_port
+from musclenet.nodes.launch.supervisor import free_port
 from musclenet.protocol.session import NetworkOptions, open_session
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")
@@ -154,7 +154,8 @@ def test_everything_the_project_opens_binds_to_loopback_by_default() -> None:
     otherwise (Zenoh's own default would be every interface)."""
     import argparse
 
-    from musclenet.nodes import recorder, router
+    from musclenet.nodes.launch import router
+    from musclenet.nodes.record import recorder
     from musclenet.protocol.session import listen_endpoints
 
     assert listen_endpoints(NetworkOptions(mode="peer")) == ["tcp/127.0.0.1:0"]

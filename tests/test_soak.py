@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from musclenet.nodes.bench_soak import soak, soak_table
+from musclenet.nodes.lab.bench.soak import soak, soak_table
 
 
 def test_a_short_soak_keeps_time_bounded_memory_and_stops_cleanly(tmp_path: Path) -> None:

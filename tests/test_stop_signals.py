@@ -10,7 +10,7 @@ import pytest
 
 CHILD = r"""
 import sys, threading, time
-from musclenet.nodes.stop_signals import block_stop_signals, on_stop_signal
+from musclenet.protocol.runtime.stop_signals import block_stop_signals, on_stop_signal
 block_stop_signals()
 import numpy  # noqa: F401 - libraries that start threads of their own come after the block
 got = threading.Event()

@@ -8,9 +8,10 @@ from typing import Any
 
 import pytest
 
-from musclenet.nodes import limb, tune
-from musclenet.nodes.exp_defs import Condition, Experiment
-from musclenet.nodes.tune import Constraint, Target, TuneConfig, Tuner
+from musclenet.nodes.lab.experiment.defs import Condition, Experiment
+from musclenet.nodes.lab.tune import cli as tune
+from musclenet.nodes.lab.tune.cli import Constraint, Target, TuneConfig, Tuner
+from musclenet.nodes.limb import node as limb
 
 
 class FakeRunner:

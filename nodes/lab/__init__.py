@@ -1,0 +1,3 @@
+"""The lab: experiments, tuning and benchmarks, off the real-time path (they start networks, they
+are not part of one).
+"""

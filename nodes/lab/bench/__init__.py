@@ -1,0 +1,2 @@
+"""``musclenet bench``: latency, lockstep speed, scaling, per-stage costs and the realtime soak.
+"""

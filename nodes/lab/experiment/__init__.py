@@ -1,0 +1,3 @@
+"""``musclenet experiment``: the paper's four experiments as scenarios, their metrics and the
+report.
+"""

@@ -1,0 +1,2 @@
+"""Starting networks: launch files, the supervisor, the demo, and a Zenoh router process.
+"""

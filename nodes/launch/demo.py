@@ -1,0 +1,89 @@
+"""``musclenet demo``: the main job on the embedded default, in one command.
+
+Launches ``deploy/local.toml`` (plant in lockstep, both limb processes, posture, recorder,
+scenario; Zenoh peers on loopback, no router, headless) with the demo scenario, writes
+``runs/<id>/`` (the Rerun recording, the trace, a summary) and prints the summary and how to
+open the recording.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from musclenet.nodes.launch.config import LaunchConfig, LaunchConfigError
+from musclenet.nodes.launch.supervisor import run_launch
+from musclenet.nodes.scenario.summary import format_summary
+
+DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
+
+
+def default_deploy_dir() -> Path:
+    """``deploy/`` of the source tree (editable install) or of the working directory."""
+    for candidate in (DEPLOY, Path.cwd() / "deploy"):
+        if (candidate / "local.toml").is_file():
+            return candidate
+    raise FileNotFoundError("deploy/local.toml not found (run from the musclenet checkout)")
+
+
+def prepare(launch_file: Path, scenario: Path, run_dir: Path) -> LaunchConfig:
+    """The launch config with the recorder and scenario writing into ``run_dir``."""
+    config = LaunchConfig.from_file(launch_file)
+    config = config.replace_process("recorder", args=("--out", str(run_dir / "recording.rrd")))
+    return config.replace_process("scenario", args=(str(scenario), "--out", str(run_dir)))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--launch", type=Path, default=None,
+                        help="launch file (default: deploy/local.toml)")
+    parser.add_argument("--scenario", type=Path, default=None,
+                        help="scenario file (default: deploy/scenarios/demo.toml)")
+    parser.add_argument("--runs", type=Path, default=Path("runs"), help="parent of the run folder")
+    parser.add_argument("--id", default=None, help="run id (default: a timestamp)")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        deploy = default_deploy_dir()
+    except FileNotFoundError as exc:
+        print(f"musclenet demo: {exc}", file=sys.stderr)
+        return 2
+    launch_file = args.launch or deploy / "local.toml"
+    scenario = args.scenario or deploy / "scenarios" / "demo.toml"
+    run_id = args.id or time.strftime("%Y%m%d-%H%M%S")
+    run_dir = (args.runs / run_id).resolve()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        config = prepare(launch_file, scenario.resolve(), run_dir)
+    except (LaunchConfigError, KeyError) as exc:
+        print(f"musclenet demo: {exc}", file=sys.stderr)
+        return 2
+    print(f"musclenet demo: {launch_file.name} + {scenario.name} -> {run_dir}", flush=True)
+    started = time.monotonic()
+    code = run_launch(config, port=0)
+    elapsed = time.monotonic() - started
+    latest = args.runs / "latest"
+    try:
+        if latest.is_symlink() or latest.exists():
+            latest.unlink()
+        os.symlink(run_id, latest)
+    except OSError:
+        pass
+    summary_file = run_dir / "summary.json"
+    rrd = run_dir / "recording.rrd"
+    print()
+    if summary_file.is_file():
+        print(format_summary(json.loads(summary_file.read_text())["limbs"]))
+    print(f"\nrun folder: {run_dir}  ({elapsed:.1f} s wall)")
+    if rrd.is_file():
+        print(f"recording:  {rrd}\nopen it with:  uv run rerun {rrd}")
+    if code != 0:
+        print(f"musclenet demo: the launch failed (exit {code}); see the output above", file=sys.stderr)
+        return code
+    if not summary_file.is_file() or not rrd.is_file():
+        print("musclenet demo: the run did not produce its summary and recording", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,391 @@
+"""``musclenet limb --limb NAME``: one limb's stretch reflex as its own process.
+
+A thin Zenoh shell around the pure reflex arcs in ``nodes/reflex/arcs.py`` (the paper's stretch
+reflex ``nodes/reflex/stretch.py``, plus optional Golgi, reciprocal and delays). It subscribes to its own
+limb's ``sensors``, ``base`` and ``params_set`` keys only (never another limb's: the paper's
+independent limbs), and answers every sensor frame with one ``MuscleCommand`` =
+base reference + reflex offsets, plus a ``ReflexEvent`` per muscle an arc starts on.
+
+* lockstep (the plant says so in its ``info``): every frame is answered exactly once, in
+  order, after the base reference the frame names (``base_seq``) has arrived.
+* realtime: the newest frame wins; frames that queued up behind a slow step are skipped and
+  counted.
+* The base is the newest ``BaseReference`` (lockstep: the newest the plant had seen when it
+  published the frame, i.e. ``base_seq``); before any arrives, the limb holds the reference
+  the plant applied when the limb first heard from it (the paper's "constant muscle length").
+* Parameters change at run time through ``params_set`` (taking effect at ``apply_seq``, or
+  the next frame) and can be read with a get on ``params``; refused updates keep the old ones.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+import tomllib
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from musclenet.nodes.limb.arc_options import add_arc_arguments, arc_values
+from musclenet.nodes.reflex import arcs
+from musclenet.protocol import keys
+from musclenet.protocol.codec import decode_as, encode
+from musclenet.protocol.errors import ProtocolError
+from musclenet.protocol.messages import (
+    BaseReference,
+    LimbInfo,
+    MuscleCommand,
+    PlantInfo,
+    ReflexEvent,
+    ReflexParams,
+    SensorFrame,
+)
+from musclenet.protocol.runtime.node import NodeRuntime, Received
+from musclenet.protocol.session import add_network_arguments, network_options
+
+PLANT_LOSS_POLICIES = ("wait", "exit")
+
+
+@dataclass
+class LimbConfig:
+    """How the limb process behaves around the reflex core."""
+
+    limb: str
+    params: ReflexParams
+    base_wait_s: float = 1.0  # lockstep: longest wait for the base a frame names
+    on_plant_loss: str = "wait"
+    duration_s: float = 0.0  # wall seconds (0: until stopped)
+
+
+@dataclass
+class LimbCounters:
+    frames: int = 0
+    commands: int = 0
+    skipped: int = 0
+    stale: int = 0
+    triggers: int = 0  # stretch reflexes
+    golgi: int = 0
+    reciprocal: int = 0
+    per_muscle: dict[int, int] = field(default_factory=dict)
+
+
+class Limb:
+    """The limb's state machine; ``on_frame`` is the whole per-tick work."""
+
+    def __init__(self, rt: NodeRuntime, cfg: LimbConfig) -> None:
+        self.rt = rt
+        self.cfg = cfg
+        self.name = cfg.limb
+        self.params = replace(cfg.params, limb=cfg.limb, apply_seq=-1)
+        self.pending: list[ReflexParams] = []
+        self.info: LimbInfo | None = None
+        self.plant: PlantInfo | None = None
+        self.base: np.ndarray | None = None
+        self.base_seq = -1
+        self.queued: list[BaseReference] = []  # valid bases not in use yet (lockstep: too new)
+        self.counters = LimbCounters()
+
+    # -- plant discovery --------------------------------------------------------------------
+    def connect_plant(self, until: float = float("inf")) -> bool:
+        """Query the plant's info until it answers (or we are stopped, or ``until`` passes)."""
+        key = self.rt.key(keys.PLANT, keys.INFO)
+        announced = False
+        while not self.rt.stop and time.monotonic() < until:
+            for payload in self.rt.query(key, timeout=1.0):
+                try:
+                    plant = decode_as(payload, PlantInfo)
+                except ProtocolError as exc:
+                    self.rt.bad_input("plant_info", key, exc)
+                    continue
+                try:
+                    info = plant.limb(self.name)
+                except KeyError:
+                    self.rt.event("no_such_limb", f"the plant has no limb {self.name!r} "
+                                  f"(it has {[lb.name for lb in plant.limbs]})", "error")
+                    return False
+                self._adopt(plant, info)
+                return True
+            if not announced:
+                print(f"[limb/{self.name}] waiting for the plant at {key}", flush=True)
+                announced = True
+        return False
+
+    def _adopt(self, plant: PlantInfo, info: LimbInfo) -> None:
+        self.plant, self.info = plant, info
+        self.settings = self._compile(self.params)
+        self.state = arcs.ArcState.initial(info.n_muscles)
+        self.base, self.base_seq = None, -1
+        self.queued = []
+
+    def _compile(self, params: ReflexParams) -> arcs.ArcSettings:
+        assert self.info is not None
+        kw = {}
+        if self.info.spring_k > 0 and self.info.spring_f0 > 0:
+            kw = {"spring_k": self.info.spring_k, "spring_f0": self.info.spring_f0}
+        return arcs.ArcSettings.from_params(params, self.info.n_muscles, self.info.inhibition,
+                                            antagonists=self.info.antagonists, **kw)
+
+    @property
+    def lockstep(self) -> bool:
+        return self.plant is not None and self.plant.clock == "lockstep"
+
+    # -- inputs -----------------------------------------------------------------------------
+    def take_base(self, rx: Received, upto: int | None = None) -> None:
+        """Validate a base and queue it; use the newest with seq <= ``upto`` (None: newest).
+
+        In lockstep ``upto`` is the frame's ``base_seq``: a base the plant had not seen when it
+        published the frame (posture may answer tick k before this limb reads frame k) waits
+        for the next frame, so the base a command uses never depends on message timing.
+        """
+        base = self.rt.decode_or_count(rx, BaseReference, "base")
+        if base is None or self.info is None:
+            return
+        if base.limb != self.name:
+            self.rt.bad_input("base", rx.key, f"base for limb {base.limb!r}")
+            return
+        try:
+            base.expect_shape(self.info.n_muscles)
+        except ProtocolError as exc:
+            self.rt.bad_input("base", rx.key, exc)
+            return
+        newest = self.queued[-1].seq if self.queued else self.base_seq
+        if base.seq < newest:
+            self.rt.bad_input("base", rx.key, f"out of order (seq {base.seq} < {newest})")
+            return
+        self.queued.append(base)
+        self.use_bases(upto)
+
+    def use_bases(self, upto: int | None = None) -> None:
+        """Adopt the newest queued base with seq <= ``upto`` (None: the newest of all)."""
+        while self.queued and (upto is None or self.queued[0].seq <= upto):
+            base = self.queued.pop(0)
+            self.base, self.base_seq = base.ref_length, base.seq
+
+    def take_params(self, rx: Received) -> None:
+        try:
+            params = decode_as(rx.payload, ReflexParams)
+            if params.limb != self.name:
+                raise ProtocolError(f"parameters for limb {params.limb!r}")
+            self._compile(params)  # refuse now what would fail at apply time
+        except (ProtocolError, ValueError) as exc:
+            self.rt.counters["params_refused"] += 1
+            self.rt.event("params_refused", f"{exc}; keeping the current parameters", "error",
+                          limb=self.name)
+            return
+        self.pending.append(params)
+        self.pending.sort(key=lambda p: p.apply_seq)
+
+    def _apply_due_params(self, frame: SensorFrame) -> None:
+        while self.pending and self.pending[0].apply_seq <= frame.seq:
+            params = self.pending.pop(0)
+            self.params = replace(params, apply_seq=frame.seq)
+            self.settings = self._compile(self.params)
+            self.rt.event("params_applied", f"C'={params.c_prime:g} N, dl={params.dl_stretch * 1e3:g} mm, "
+                          f"dt_loose={params.dt_loose:g} s, enabled={params.enabled}, "
+                          f"trigger={params.trigger}, golgi={params.golgi}, reciprocal={params.reciprocal}",
+                          seq=frame.seq, t=frame.t, limb=self.name,
+                          data={"c_prime": params.c_prime, "dl_stretch": params.dl_stretch,
+                                "dt_loose": params.dt_loose, "enabled": float(params.enabled),
+                                "golgi": float(params.golgi), "reciprocal": float(params.reciprocal)})
+
+    def parse_frame(self, rx: Received) -> SensorFrame | None:
+        frame = self.rt.decode_or_count(rx, SensorFrame, "sensors")
+        if frame is None or self.info is None:
+            return None
+        if frame.limb != self.name:
+            self.rt.bad_input("sensors", rx.key, f"frame for limb {frame.limb!r}", seq=frame.seq)
+            return None
+        try:
+            frame.expect_shape(self.info.n_muscles, self.info.n_joints)
+        except ProtocolError as exc:
+            self.rt.bad_input("sensors", rx.key, exc, seq=frame.seq)
+            return None
+        if frame.seq <= self.state.seq:
+            self.counters.stale += 1
+            self.rt.bad_input("sensors", rx.key, f"stale seq {frame.seq} <= {self.state.seq}",
+                              seq=frame.seq)
+            return None
+        return frame
+
+    # -- the tick ---------------------------------------------------------------------------
+    def on_frame(self, frame: SensorFrame) -> MuscleCommand:
+        """Run the reflex on one frame and publish the command and events."""
+        self._apply_due_params(frame)
+        if self.base is None:
+            self.base = frame.ref_length.copy()  # latch: "the constant muscle length is kept"
+        result = arcs.step(self.state, frame, self.settings)
+        self.state = result.state
+        ref = self.base + result.offsets
+        assert self.info is not None
+        np.clip(ref, self.info.length_min, self.info.length_max, out=ref)
+        cmd = MuscleCommand(limb=self.name, seq=frame.seq, t=frame.t, stamp_ns=time.time_ns(),
+                            ref_length=ref, frame_stamp_ns=frame.stamp_ns, base_seq=self.base_seq,
+                            n_active=result.n_active)
+        self.rt.publish(self.command_key, cmd, realtime=True)
+        self.counters.frames += 1
+        self.counters.commands += 1
+        for ev in result.events:
+            number = self.info.muscle_numbers[ev.muscle_index]
+            if ev.kind == "stretch":
+                self.counters.triggers += 1
+                self.counters.per_muscle[number] = self.counters.per_muscle.get(number, 0) + 1
+            else:
+                setattr(self.counters, ev.kind, getattr(self.counters, ev.kind) + 1)
+            self.rt.publish(self.reflex_key, ReflexEvent(
+                limb=self.name, seq=frame.seq, t=frame.t, stamp_ns=cmd.stamp_ns,
+                muscle_index=ev.muscle_index, muscle_number=number, delta_f=ev.delta,
+                contraction=ev.contraction, kind=ev.kind,
+                inhibited=tuple(self.info.muscle_numbers[j] for j in ev.inhibited)))
+        return cmd
+
+    def wait_for_base(self, frame: SensorFrame, bases) -> None:
+        """Lockstep: block until the base the plant saw before this frame has arrived here."""
+        deadline = time.monotonic() + self.cfg.base_wait_s
+        self.use_bases(frame.base_seq)
+        while self.base_seq < frame.base_seq and not self.rt.stop:
+            rx = bases.get(timeout=max(0.0, deadline - time.monotonic()))
+            if rx is None:
+                self.rt.event("base_missing", f"tick {frame.seq}: base {frame.base_seq} did not arrive "
+                              f"within {self.cfg.base_wait_s} s; using base {self.base_seq}", "warn",
+                              seq=frame.seq, t=frame.t, limb=self.name)
+                return
+            self.take_base(rx, frame.base_seq)
+
+    # -- main loop --------------------------------------------------------------------------
+    def run(self) -> int:
+        rt = self.rt
+        self.command_key = rt.key(self.name, keys.COMMAND)
+        self.reflex_key = rt.key(self.name, keys.REFLEX)
+        rt.publisher(self.command_key, realtime=True)
+        frames = rt.channel_inbox(rt.key(self.name, keys.SENSORS))  # the hot path
+        bases = rt.inbox(rt.key(self.name, keys.BASE))
+        param_sets = rt.inbox(rt.key(self.name, keys.PARAMS_SET))
+        assert rt.session is not None
+        rt.session.declare_queryable(rt.key(self.name, keys.PARAMS),
+                                     lambda q: q.reply(q.key_expr, encode(self.params)))
+        plant_events = rt.liveliness_inbox(f"{rt.opts.root}/{rt.opts.robot}/{keys.ALIVE}/{keys.PLANT}/**")
+        if not self.connect_plant():
+            return 0 if rt.stop else 1
+        rt.announce()
+        print(f"[limb/{self.name}] up: {self.info.n_muscles} muscles, clock {self.plant.clock}, "
+              f"C'={self.params.c_prime:g} N dl={self.params.dl_stretch * 1e3:g} mm "
+              f"dt_loose={self.params.dt_loose:g} s enabled={self.params.enabled}", flush=True)
+        t_end = time.monotonic() + self.cfg.duration_s if self.cfg.duration_s > 0 else float("inf")
+        while not rt.stop and time.monotonic() < t_end:
+            for rx in param_sets.drain():
+                self.take_params(rx)
+            for rx in plant_events.drain():
+                if rx.payload == b"DELETE":
+                    rt.event("plant_lost", "the plant went away; not commanding", "warn", limb=self.name)
+                    if self.cfg.on_plant_loss == "exit":
+                        return 0
+                    frames.drain()
+                    if not self.connect_plant(until=t_end):
+                        return 0 if rt.stop or time.monotonic() >= t_end else 1
+                    rt.event("plant_back", "the plant is back; reflex state reset", limb=self.name)
+            rx = frames.get(timeout=0.05)
+            if rx is None:
+                rt.maybe_status()
+                continue
+            if not self.lockstep:
+                newer = frames.drain()
+                if newer:
+                    self.counters.skipped += len(newer)
+                    rt.counters["skipped_frames"] += len(newer)
+                    rx = newer[-1]
+                for brx in bases.drain():  # the newest base, including one that came while we waited
+                    self.take_base(brx)
+            frame = self.parse_frame(rx)
+            if frame is None:
+                continue
+            if self.lockstep:
+                for brx in bases.drain():
+                    self.take_base(brx, frame.base_seq)
+                self.wait_for_base(frame, bases)
+            for prx in param_sets.drain():  # one that came while we waited counts for this frame
+                self.take_params(prx)
+            self.on_frame(frame)
+            rt.maybe_status(frame.t)
+        return 0
+
+    def summary(self) -> dict:
+        c = asdict(self.counters)
+        c["dropped"] = {k: v for k, v in self.rt.counters.items() if k.startswith("dropped_")}
+        return c
+
+
+def load_params(path: Path | None, limb: str, args: argparse.Namespace) -> ReflexParams:
+    """ReflexParams from the defaults, then a TOML file, then command-line flags."""
+    values: dict = {}
+    if path is not None:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+        values.update(data.get("reflex", data))
+        values.pop("limb", None)
+        if "inhibition" in values:
+            values["inhibition"] = tuple(tuple(r) for r in values["inhibition"])
+    for flag, name in (("c_prime", "c_prime"), ("dl_stretch", "dl_stretch"), ("dt_loose", "dt_loose"),
+                       ("trigger", "trigger"), ("c_velocity", "c_velocity")):
+        if getattr(args, flag) is not None:
+            values[name] = getattr(args, flag)
+    if args.no_reflex:
+        values["enabled"] = False
+    if args.retrigger:
+        values["retrigger"] = True
+    values.update(arc_values(args))
+    return ReflexParams(limb=limb, **values)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--limb", required=True, help="the limb this process serves, e.g. left_arm")
+    parser.add_argument("--params", type=Path, default=None,
+                        help="TOML file of reflex parameters ([reflex] table or top level)")
+    parser.add_argument("--c-prime", type=float, default=None, dest="c_prime",
+                        help="tension-jump threshold C' in N per sample (default 15)")
+    parser.add_argument("--dl-stretch", type=float, default=None, dest="dl_stretch",
+                        help="reflex contraction in m (default 0.010 = the paper's 10 mm)")
+    parser.add_argument("--dt-loose", type=float, default=None, dest="dt_loose",
+                        help="loosening time in s (default 0.5)")
+    parser.add_argument("--trigger", choices=reflex_triggers(), default=None,
+                        help="'tension' (Δf > C', default) or 'velocity' (Δstretch > --c-velocity)")
+    parser.add_argument("--c-velocity", type=float, default=None, dest="c_velocity",
+                        help="velocity trigger threshold in m per sample (default 0.002)")
+    parser.add_argument("--no-reflex", action="store_true", help="start with the reflex disabled")
+    parser.add_argument("--retrigger", action="store_true",
+                        help="let a muscle in reflex trigger again (restarting its contraction)")
+    parser.add_argument("--on-plant-loss", choices=PLANT_LOSS_POLICIES, default="wait",
+                        help="when the plant goes away: wait for it (default) or exit")
+    parser.add_argument("--duration", type=float, default=0.0,
+                        help="exit this many wall seconds after the limb is up (also while it waits "
+                             "for a plant that went away)")
+    add_arc_arguments(parser)
+    add_network_arguments(parser)
+
+
+def reflex_triggers() -> tuple[str, ...]:
+    from musclenet.protocol.messages import TRIGGERS
+    return TRIGGERS
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        keys.validate_name(args.limb, "limb")
+        params = load_params(args.params, args.limb, args)
+    except (ProtocolError, ValueError, OSError, TypeError) as exc:
+        print(f"musclenet limb: {exc}", flush=True)
+        return 2
+    cfg = LimbConfig(limb=args.limb, params=params, on_plant_loss=args.on_plant_loss,
+                     duration_s=args.duration)
+    limb: Limb | None = None
+
+    def info():
+        assert limb is not None
+        return limb.rt.node_info(answers=(f"command:{args.limb}",), period_ticks=1)
+
+    with NodeRuntime(network_options(args), "limb", args.limb, info=info) as rt:
+        rt.stop.install()
+        limb = Limb(rt, cfg)
+        code = limb.run()
+        rt.maybe_status(force=True)
+        print(f"[limb/{args.limb}] summary {limb.summary()}", flush=True)
+        return code

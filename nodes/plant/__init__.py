@@ -1,0 +1,3 @@
+"""The plant process: a driver served on Zenoh (tick loop, lockstep/realtime collection, command
+gate, controller registry).
+"""

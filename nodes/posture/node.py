@@ -1,0 +1,183 @@
+"""``musclenet posture``: base references from postures, with the paper's joint-angle feedback.
+
+Per limb, the base reference is l = h(θv) (``posture_map.py``). θv follows the reference
+posture θref, which moves along the ``PostureTarget`` messages a scenario sends (linear moves
+in sim time). With feedback on, every 1/``--feedback-hz`` s (5 Hz) θv ← θv + α (θref − θ) with
+the measured θ (α = 0.3, the paper's values); with it off, θv = θref (the paper's "constant
+muscle length kept" when θref is constant). Until a limb's first target arrives it holds the
+reference the plant applied at the first frame, so starting this node changes nothing.
+
+One process serves every limb by default: 5 Hz feedback costs nothing, and one process keeps
+two-arm motions (the dumbbell lift) on one timetable. The reflex itself stays per limb, in the
+limb processes. ``--limb`` (repeatable) serves a subset, so one process per limb also works.
+
+Bases are published every ``--base-hz`` (50 Hz) so timed motions are smooth; in lockstep the
+plant waits for them (this node registers as answering ``base:<limb>`` every N ticks).
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from musclenet.nodes.posture.posture_map import ModelMuscleMap, MuscleLengthMap
+from musclenet.plant.registry import parse_sets
+from musclenet.protocol import keys
+from musclenet.protocol.codec import decode_as
+from musclenet.protocol.errors import ProtocolError
+from musclenet.protocol.messages import BaseReference, PlantInfo, PostureTarget, SensorFrame
+from musclenet.protocol.runtime.node import NodeRuntime
+from musclenet.protocol.session import add_network_arguments, network_options
+
+
+@dataclass
+class LimbPosture:
+    """One limb's reference posture, virtual posture and pending targets."""
+
+    name: str
+    n_joints: int
+    targets: list[PostureTarget] = field(default_factory=list)
+    held: np.ndarray | None = None  # latched applied reference while no target has come
+    q_ref: np.ndarray | None = None  # θref at the start of the current move
+    q_from: np.ndarray | None = None
+    move: PostureTarget | None = None
+    q_virtual: np.ndarray | None = None
+    feedback: bool = False
+    pretension: float | None = None
+
+    def add(self, target: PostureTarget) -> None:
+        self.targets.append(target)
+        self.targets.sort(key=lambda x: x.t_start)
+
+    def reference(self, t: float) -> np.ndarray | None:
+        """θref(t): start due targets, interpolate the current move."""
+        while self.targets and self.targets[0].t_start <= t + 1e-12:
+            target = self.targets.pop(0)
+            start = self.reference_now(target.t_start)
+            self.q_from = start if start is not None else target.joint_angle.copy()
+            self.move = target
+            if target.feedback >= 0:
+                self.feedback = bool(target.feedback)
+            if target.tension >= 0:
+                self.pretension = target.tension
+        return self.reference_now(t)
+
+    def reference_now(self, t: float) -> np.ndarray | None:
+        if self.move is None or self.q_from is None:
+            return None
+        d = self.move.duration
+        s = 1.0 if d <= 0 else min(1.0, max(0.0, (t - self.move.t_start) / d))
+        return self.q_from + s * (self.move.joint_angle - self.q_from)
+
+
+class Posture:
+    """The posture node's per-tick logic, independent of Zenoh except for publishing."""
+
+    def __init__(self, rt: NodeRuntime, plant: PlantInfo, limbs: list[str], h: MuscleLengthMap,
+                 alpha: float, feedback_hz: float, base_hz: float) -> None:
+        self.rt, self.plant, self.h, self.alpha = rt, plant, h, alpha
+        self.limbs = {name: LimbPosture(name, plant.limb(name).n_joints) for name in limbs}
+        self.base_period = max(1, round(plant.control_hz / base_hz))
+        self.feedback_period = max(1, round(plant.control_hz / feedback_hz))
+        if self.feedback_period % self.base_period:
+            raise ValueError("--base-hz must be a multiple of --feedback-hz")
+
+    def take_target(self, payload: bytes, key: str) -> None:
+        try:
+            target = decode_as(payload, PostureTarget)
+            if target.limb not in self.limbs:
+                raise ProtocolError(f"this node does not serve limb {target.limb!r}")
+            target.expect_shape(0, self.limbs[target.limb].n_joints)
+        except ProtocolError as exc:
+            self.rt.bad_input("target", key, exc)
+            return
+        self.limbs[target.limb].add(target)
+
+    def on_frame(self, frame: SensorFrame) -> BaseReference | None:
+        """Update the limb at a base tick; return the base to publish (None: not a base tick)."""
+        lp = self.limbs.get(frame.limb)
+        if lp is None or frame.seq % self.base_period:
+            return None
+        if lp.held is None:
+            lp.held = frame.ref_length.copy()
+        q_ref = lp.reference(frame.t)
+        if q_ref is None:
+            ref = lp.held
+        else:
+            if lp.q_virtual is None or not lp.feedback:
+                lp.q_virtual = q_ref.copy()
+            elif frame.seq % self.feedback_period == 0:
+                lp.q_virtual = lp.q_virtual + self.alpha * (q_ref - frame.joint_angle)
+            ref = self.h.lengths(lp.name, lp.q_virtual, lp.pretension)
+        return BaseReference(limb=lp.name, seq=frame.seq, t=frame.t, stamp_ns=time.time_ns(),
+                             ref_length=ref, next_seq=frame.seq + self.base_period)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--limb", action="append", default=[],
+                        help="limb to serve (repeatable; default: every limb of the plant)")
+    parser.add_argument("--name", default="posture", help="node name (default: posture)")
+    parser.add_argument("--alpha", type=float, default=0.3, help="feedback gain α (default 0.3)")
+    parser.add_argument("--feedback-hz", type=float, default=5.0, help="feedback rate (default 5 Hz)")
+    parser.add_argument("--base-hz", type=float, default=50.0,
+                        help="rate at which base references are published (default 50 Hz)")
+    parser.add_argument("--model-set", action="append", default=[], metavar="KEY=VALUE",
+                        help="option of the model h(θ) is built from (same keys as the plant's --set)")
+    add_network_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        keys.validate_name(args.name, "node name")
+        h = ModelMuscleMap(parse_sets(args.model_set))
+    except (ValueError, ProtocolError) as exc:
+        print(f"musclenet posture: {exc}", flush=True)
+        return 2
+    node: Posture | None = None
+
+    def info():
+        assert node is not None
+        return rt.node_info(answers=tuple(f"base:{lb}" for lb in node.limbs), period_ticks=node.base_period)
+
+    with NodeRuntime(network_options(args), "posture", args.name, info=info) as rt:
+        rt.stop.install()
+        payload = None
+        while payload is None and not rt.stop:
+            replies = rt.query(rt.key(keys.PLANT, keys.INFO), timeout=1.0)
+            payload = replies[0] if replies else None
+        if payload is None:
+            return 0
+        plant = decode_as(payload, PlantInfo)
+        limbs = args.limb or [lb.name for lb in plant.limbs]
+        try:
+            node = Posture(rt, plant, limbs, h, args.alpha, args.feedback_hz, args.base_hz)
+        except (ValueError, KeyError) as exc:
+            print(f"musclenet posture: {exc}", flush=True)
+            return 2
+        # Frames on one channel the main loop blocks on (no callback thread): one limb's key,
+        # or every limb's (a frame of a limb this node does not serve is ignored by its key).
+        served = {rt.key(name, keys.SENSORS) for name in limbs}
+        one = rt.key(limbs[0], keys.SENSORS)
+        frames = rt.channel_inbox(one if len(limbs) == 1 else
+                                  f"{rt.opts.root}/{rt.opts.robot}/*/{keys.SENSORS}", wake_key=one)
+        targets = rt.inbox(*(rt.key(name, keys.TARGET) for name in limbs))
+        for name in limbs:
+            rt.publisher(rt.key(name, keys.BASE), realtime=True)
+        rt.announce()
+        print(f"[posture] serving {limbs}: base every {node.base_period} tick(s), feedback every "
+              f"{node.feedback_period} tick(s), α={args.alpha}", flush=True)
+        while not rt.stop:
+            rx = frames.get(timeout=0.05)
+            # take targets after the wait: one that came in while we blocked must count for
+            # this frame (the scenario sends them all before tick 0), or lockstep runs differ
+            for trx in targets.drain():
+                node.take_target(trx.payload, trx.key)
+            if rx is not None and rx.key in served:
+                frame = rt.decode_or_count(rx, SensorFrame, "sensors")
+                base = node.on_frame(frame) if frame is not None else None
+                if base is not None:
+                    rt.publish(rt.key(base.limb, keys.BASE), base, realtime=True)
+            rt.maybe_status()
+        return 0

@@ -1,0 +1,416 @@
+"""Decoded musclenet messages -> Rerun column buffers, with per-stream counters.
+
+``RecordLogger`` knows nothing of Zenoh: the recorder hands it ``(key, payload)`` pairs
+(``ingest``) and liveliness changes, and calls ``flush(rec)`` every N messages or ~100 ms.
+Entity paths mirror the Zenoh keys without the root segment::
+
+    {robot}/{limb}/sensors/tension            one entity, one series per muscle
+    {robot}/{limb}/sensors/delta_f            Δf between consecutive frames, per muscle
+    {robot}/{limb}/params/c_prime             the threshold C′ (horizontal line, one row per Δf row)
+    {robot}/{limb}/sensors/length             measured muscle lengths, one series per muscle
+    {robot}/{limb}/sensors/ref_length         reference the plant applied (after its gate)
+    {robot}/{limb}/base/ref_length            base reference length (BaseReference)
+    {robot}/{limb}/command/ref_length         final reference length (MuscleCommand)
+    {robot}/{limb}/command/n_active           muscles in reflex
+    {robot}/{limb}/sensors/joint_angle        joint angles, one series per joint
+    {robot}/{limb}/reflex                     TextLog per ReflexEvent
+    {robot}/{limb}/reflex/marker              Δf of each reflex event, as points
+    {robot}/{node}/events                     NodeEvent TextLog at its level
+    {robot}/{node}/status/{counter}           NodeStatus counters
+    {robot}/plant/disturbance                 DisturbanceRequest TextLog
+    {robot}/alive/{kind}/{name}               liveliness up/down TextLog
+    {robot}/arms/...                          3D view (see arm_view.py)
+
+The paper's figure signals are also sent alone, one entity each, so the blueprint can
+show just them: ``.../length/m9`` and ``m10`` (under each of the four length entities; ``n``
+is the muscle number from PlantInfo, #9 = biceps, or index + 1 until it is known) and
+``.../joint_angle/{E-p joint name}``.
+"""
+from __future__ import annotations
+
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import rerun as rr
+
+from musclenet.nodes.record.rerun_buffers import FloatArray, ScalarBuffer, TextBuffer
+from musclenet.nodes.record.stream_stats import RecorderStats, StreamStats
+from musclenet.protocol import codec
+from musclenet.protocol.errors import ProtocolError
+from musclenet.protocol.messages import (
+    BaseReference,
+    DisturbanceRequest,
+    LimbInfo,
+    Message,
+    MuscleCommand,
+    NodeEvent,
+    NodeStatus,
+    PlantInfo,
+    PostureTarget,
+    ReflexEvent,
+    ReflexParams,
+    SensorFrame,
+)
+
+DEFAULT_C_PRIME = 15.0
+#: The muscles (biceps #9, brachialis #10) and joint (elbow pitch) of the paper's figures.
+FIGURE_MUSCLES = (9, 10)
+FIGURE_JOINT = "E_p"
+_LEVELS = {"debug": "DEBUG", "info": "INFO", "warn": "WARN", "error": "ERROR"}
+_UNSAFE = re.compile(r"[^A-Za-z0-9_\-]+")
+_PALETTE = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (255, 127, 14), (148, 103, 189),
+            (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
+
+
+def entity_part(name: str) -> str:
+    """``name`` made safe as one entity-path segment (letters, digits, '_' and '-')."""
+    return _UNSAFE.sub("_", name).strip("_") or "_"
+
+
+def muscle_part(limb: LimbInfo | None, index: int) -> str:
+    """The sub-entity of muscle ``index``: ``m{number}`` (PlantInfo) or ``m{index + 1}``."""
+    if limb is not None and index < len(limb.muscle_numbers):
+        return f"m{limb.muscle_numbers[index]}"
+    return f"m{index + 1}"
+
+
+def muscle_label(limb: LimbInfo | None, index: int) -> str:
+    """The series name of muscle ``index``, e.g. ``#9 biceps``."""
+    if limb is not None and index < limb.n_muscles:
+        return f"#{limb.muscle_numbers[index]} {limb.muscle_names[index]}"
+    return f"#{index + 1}"
+
+
+def joint_part(limb: LimbInfo | None, index: int) -> str:
+    """The sub-entity of joint ``index``: its (sanitized) name, or ``j{index}``."""
+    if limb is not None and index < limb.n_joints:
+        return entity_part(limb.joint_names[index])
+    return f"j{index}"
+
+
+def figure_muscles(limb: LimbInfo | None, n: int) -> dict[int, str]:
+    """Column index -> sub-entity of the figure muscles #9/#10 in a limb of ``n`` muscles."""
+    if limb is not None and any(num in limb.muscle_numbers for num in FIGURE_MUSCLES):
+        idx = [limb.muscle_numbers.index(num) for num in FIGURE_MUSCLES if num in limb.muscle_numbers]
+    else:  # unknown limb or another numbering (a right arm as #11-#20): same positions
+        idx = [num - 1 for num in FIGURE_MUSCLES]
+    return {i: muscle_part(limb, i) for i in idx if i < n}
+
+
+def figure_joints(limb: LimbInfo | None, n: int) -> dict[int, str]:
+    """Column index -> sub-entity of the E-p joint (name ending in E_p/E-p; index 3 if unknown)."""
+    if limb is not None:
+        for i, j in enumerate(limb.joint_names):
+            if j.replace("-", "_").lower().endswith(FIGURE_JOINT.lower()) and i < n:
+                return {i: joint_part(limb, i)}
+        return {}
+    return {3: FIGURE_JOINT} if n > 3 else {}
+
+
+@dataclass
+class _LimbState:
+    """What the logger remembers about one limb between messages."""
+
+    prev_seq: int = -1
+    prev_tension: FloatArray | None = None
+    c_prime: float = DEFAULT_C_PRIME
+
+
+@dataclass
+class _Spatial:
+    """One 3D archetype to ``rec.log`` at a given time (low rate, not batched)."""
+
+    t: float
+    tick: int
+    path: str
+    archetype: Any
+
+
+#: A hook run on every decoded SensorFrame: (limb, frame) -> 3D logs to emit now.
+FrameHook = Callable[[str, SensorFrame], list[tuple[str, Any]]]
+
+
+@dataclass
+class RecordLogger:
+    """Turns decoded messages into buffered Rerun rows and counts everything per key."""
+
+    root: str
+    robot: str
+    default_c_prime: float = DEFAULT_C_PRIME
+    frame_hook: FrameHook | None = None
+    on_malformed: Callable[[StreamStats, ProtocolError], None] | None = None
+    stats: RecorderStats = field(default_factory=RecorderStats)
+    plant_info: PlantInfo | None = None
+    scalars: dict[str, ScalarBuffer] = field(default_factory=dict)
+    texts: dict[str, TextBuffer] = field(default_factory=dict)
+    now_t: float = 0.0
+    now_tick: int = 0
+    _limbs: dict[str, _LimbState] = field(default_factory=dict)
+    _pending: dict[str, int] = field(default_factory=dict)  # key -> messages buffered, not sent
+    _styled: set[str] = field(default_factory=set)
+    _extract: dict[tuple[str, str, int], dict[int, str]] = field(default_factory=dict)
+    _spatial: list[_Spatial] = field(default_factory=list)
+    _statics: list[tuple[str, Any]] = field(default_factory=list)
+
+    # ------------------------------------------------------------------ inputs
+    def ingest(self, key: str, payload: bytes) -> Message | None:
+        """Count, decode and buffer one sample; a malformed payload is counted and dropped."""
+        s = self.stats.stream(key)
+        s.received += 1
+        try:
+            msg = codec.decode(payload)
+        except ProtocolError as exc:
+            s.malformed += 1
+            s.last_error = f"{type(exc).__name__}: {exc}"
+            if self.on_malformed is not None:
+                self.on_malformed(s, exc)
+            return None
+        s.decoded += 1
+        s.type = msg.TYPE
+        self.handle(key, msg, s)
+        return msg
+
+    def handle(self, key: str, msg: Message, s: StreamStats | None = None) -> None:
+        """Buffer the rows of one decoded message received on ``key``."""
+        s = s or self.stats.stream(key)
+        path = self.entity_of(key)
+        seg = path.split("/")[1] if path.count("/") >= 1 else ""
+        if isinstance(msg, SensorFrame):
+            s.track_seq(msg.seq)
+            self._sensor_frame(path, seg, msg)
+        elif isinstance(msg, MuscleCommand):
+            s.track_seq(msg.seq)
+            self._tick(msg.t, msg.seq)
+            self._muscles(f"{path}/ref_length", seg, msg.t, msg.seq, msg.ref_length)
+            self._scalar(f"{path}/n_active").append(msg.t, msg.seq, [float(msg.n_active)])
+        elif isinstance(msg, BaseReference):
+            self._tick(msg.t, msg.seq)
+            self._muscles(f"{path}/ref_length", seg, msg.t, max(msg.seq, 0), msg.ref_length)
+        elif isinstance(msg, ReflexEvent):
+            self._reflex(path, seg, msg)
+        elif isinstance(msg, NodeEvent):
+            t, tick = (msg.t, msg.seq) if msg.seq >= 0 else (self.now_t, self.now_tick)
+            where = f" [{msg.limb}]" if msg.limb else ""
+            self._text(path).append(t, tick, f"{msg.node}{where} {msg.kind}: {msg.text}",
+                                    _LEVELS.get(msg.level, "INFO"))
+        elif isinstance(msg, NodeStatus):
+            for name, value in msg.counters.items():
+                self._scalar(f"{path}/{entity_part(name)}").append(
+                    msg.t or self.now_t, self.now_tick, [float(value)])
+        elif isinstance(msg, DisturbanceRequest):
+            t = msg.t_apply if msg.t_apply > 0 else self.now_t
+            params = ", ".join(f"{k}={v:g}" for k, v in sorted(msg.params.items()))
+            self._text(path).append(t, self.now_tick,
+                                    f"disturbance {msg.kind} {msg.limb or '-'} id={msg.id or '-'} {params}",
+                                    "WARN")
+        elif isinstance(msg, ReflexParams):
+            self.set_params(msg)
+            self._text(path).append(self.now_t, self.now_tick,
+                                    f"params {msg.limb}: C′={msg.c_prime:g} N Δl={msg.dl_stretch * 1e3:g} mm "
+                                    f"Δt={msg.dt_loose:g} s trigger={msg.trigger} enabled={msg.enabled}")
+        elif isinstance(msg, PlantInfo):
+            self.set_plant_info(msg)
+        elif isinstance(msg, PostureTarget):
+            angles = ", ".join(f"{a:.3f}" for a in msg.joint_angle)
+            self._text(path).append(msg.t_start or self.now_t, self.now_tick,
+                                    f"target {msg.limb}: [{angles}] rad over {msg.duration:g} s")
+        else:
+            self._text(path).append(self.now_t, self.now_tick, f"{msg.TYPE}: {msg!r}"[:500], "DEBUG")
+        self._pending[key] = self._pending.get(key, 0) + 1
+
+    def liveliness(self, token_key: str, alive: bool) -> None:
+        """Log a node coming up (``alive``) or going away, from a liveliness token change."""
+        s = self.stats.stream(token_key)
+        s.type = "liveliness"
+        s.received += 1
+        s.decoded += 1
+        parts = token_key.split("/")
+        what = "/".join(parts[3:]) or token_key
+        self._text(self.entity_of(token_key)).append(
+            self.now_t, self.now_tick, f"{'up' if alive else 'down'}: {what}", "INFO" if alive else "WARN")
+        self._pending[token_key] = self._pending.get(token_key, 0) + 1
+
+    def note(self, path: str, text: str, level: str = "INFO") -> None:
+        """A log line of the recorder's own (not counted as a received message)."""
+        self._text(path).append(self.now_t, self.now_tick, text, level)
+
+    def set_plant_info(self, info: PlantInfo) -> None:
+        """Adopt the robot's description: muscle/joint names for entities and series."""
+        self.plant_info = info
+        self._extract.clear()
+        self._styled.clear()  # re-log series names with the real muscle names
+        lines = [f"# {info.robot}", f"control {info.control_hz:g} Hz, physics {info.physics_hz:g} Hz, "
+                 f"clock {info.clock}, driver {info.driver or '-'}", ""]
+        for limb in info.limbs:
+            lines.append(f"## {limb.name}")
+            lines.append("muscles: " + ", ".join(muscle_label(limb, i) for i in range(limb.n_muscles)))
+            lines.append("joints: " + ", ".join(limb.joint_names))
+            lines.append("")
+        self._statics.append((f"{self.robot}/plant/info",
+                              rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN)))
+
+    def set_params(self, params: ReflexParams) -> None:
+        """Adopt a limb's reflex parameters (its C′ line)."""
+        self._limb(params.limb).c_prime = params.c_prime
+
+    def limb_info(self, name: str) -> LimbInfo | None:
+        """The PlantInfo description of limb ``name``, if known."""
+        if self.plant_info is None:
+            return None
+        for limb in self.plant_info.limbs:
+            if limb.name == name:
+                return limb
+        return None
+
+    def entity_of(self, key: str) -> str:
+        """The entity path of a Zenoh key: the key without its root segment."""
+        prefix = f"{self.root}/"
+        return key[len(prefix):] if key.startswith(prefix) else key
+
+    # ------------------------------------------------------------------ outputs
+    def pending_rows(self) -> int:
+        """Rows and lines waiting for the next flush."""
+        return (sum(len(b) for b in self.scalars.values()) + sum(len(b) for b in self.texts.values())
+                + len(self._spatial))
+
+    def flush(self, rec: rr.RecordingStream) -> int:
+        """Send everything buffered; count the messages as logged. Return rows sent."""
+        for path, archetype in self._statics:
+            rec.log(path, archetype, static=True)
+        self._statics.clear()
+        self._style(rec)
+        sent = 0
+        for buf in self.scalars.values():
+            if len(buf):
+                sent += buf.send(rec)
+        for tbuf in self.texts.values():
+            if len(tbuf):
+                sent += tbuf.send(rec)
+        for item in self._spatial:
+            rec.set_time("sim_time", duration=item.t)
+            rec.set_time("tick", sequence=item.tick)
+            rec.log(item.path, item.archetype)
+            sent += 1
+        self._spatial.clear()
+        for key, n in self._pending.items():
+            self.stats.stream(key).logged += n
+        self._pending.clear()
+        return sent
+
+    # ------------------------------------------------------------------ internals
+    def _limb(self, name: str) -> _LimbState:
+        st = self._limbs.get(name)
+        if st is None:
+            st = self._limbs[name] = _LimbState(c_prime=self.default_c_prime)
+        return st
+
+    def _tick(self, t: float, seq: int) -> None:
+        if t >= self.now_t:
+            self.now_t, self.now_tick = t, seq
+
+    def _scalar(self, path: str, extract: dict[int, str] | None = None) -> ScalarBuffer:
+        buf = self.scalars.get(path)
+        if buf is None:
+            buf = self.scalars[path] = ScalarBuffer(path, dict(extract or {}))
+        elif extract is not None and buf.extract != extract:
+            buf.extract = dict(extract)
+        return buf
+
+    def _figure(self, limb: str, kind: str, n: int) -> dict[int, str]:
+        """The (cached) figure columns of ``limb`` for ``kind`` "muscle" or "joint"."""
+        k = (limb, kind, n)
+        cols = self._extract.get(k)
+        if cols is None:
+            info = self.limb_info(limb)
+            cols = self._extract[k] = (figure_muscles if kind == "muscle" else figure_joints)(info, n)
+        return cols
+
+    def _text(self, path: str) -> TextBuffer:
+        buf = self.texts.get(path)
+        if buf is None:
+            buf = self.texts[path] = TextBuffer(path)
+        return buf
+
+    def _muscles(self, path: str, limb: str, t: float, tick: int, values: FloatArray) -> None:
+        self._scalar(path, self._figure(limb, "muscle", len(values))).append(t, tick, values)
+
+    def _sensor_frame(self, path: str, limb: str, f: SensorFrame) -> None:
+        self._tick(f.t, f.seq)
+        self._scalar(f"{path}/tension").append(f.t, f.seq, f.tension)
+        self._muscles(f"{path}/length", limb, f.t, f.seq, f.length)
+        if len(f.ref_length):
+            self._muscles(f"{path}/ref_length", limb, f.t, f.seq, f.ref_length)
+        joints = self._figure(limb, "joint", len(f.joint_angle))
+        self._scalar(f"{path}/joint_angle", joints).append(f.t, f.seq, f.joint_angle)
+        st = self._limb(limb)
+        prev = st.prev_tension
+        if prev is not None and f.seq == st.prev_seq + 1 and len(prev) == len(f.tension):
+            self._scalar(f"{path}/delta_f").append(f.t, f.seq, f.tension - prev)
+            base = path.rsplit("/", 1)[0]
+            self._scalar(f"{base}/params/c_prime").append(f.t, f.seq, [st.c_prime])
+        st.prev_seq, st.prev_tension = f.seq, f.tension
+        if self.frame_hook is not None:
+            for p, archetype in self.frame_hook(limb, f):
+                self._spatial.append(_Spatial(f.t, f.seq, p, archetype))
+
+    def _reflex(self, path: str, limb: str, e: ReflexEvent) -> None:
+        info = self.limb_info(limb)
+        c_prime = self._limb(limb).c_prime
+        inhibited = f", inhibits {list(e.inhibited)}" if e.inhibited else ""
+        self._text(path).append(
+            e.t, e.seq,
+            f"{e.kind} reflex {muscle_label(info, e.muscle_index)}: Δf={e.delta_f:.4g} "
+            f"(C′={c_prime:g}), contraction {e.contraction * 1e3:.1f} mm{inhibited}", "WARN")
+        self._scalar(f"{path}/marker").append(e.t, e.seq, [e.delta_f])
+
+    def _style(self, rec: rr.RecordingStream) -> None:
+        """Log static series names/colors for entities that appeared since the last flush."""
+        for path, buf in self.scalars.items():
+            if path in self._styled or not len(buf):
+                continue
+            self._styled.add(path)
+            parts = path.split("/")
+            limb = self.limb_info(parts[1]) if len(parts) > 1 else None
+            leaf = "/".join(parts[2:])
+            width = len(buf.rows[-1])
+            suffix = {"sensors/length": " l", "base/ref_length": " l_ref base",
+                      "command/ref_length": " l_ref", "sensors/ref_length": " l_ref applied",
+                      "sensors/tension": "", "sensors/delta_f": ""}.get(leaf)
+            if suffix is not None:  # per-muscle entities
+                colors = [_shade(_PALETTE[i % 10], leaf) for i in range(width)]
+                rec.log(path, rr.SeriesLines(names=[muscle_label(limb, i) + suffix for i in range(width)],
+                                             colors=colors), static=True)
+                for i, sub in buf.extract.items():
+                    rec.log(f"{path}/{sub}", rr.SeriesLines(names=[muscle_label(limb, i) + suffix],
+                                                            colors=[colors[i]] if i < width else None),
+                            static=True)
+            elif leaf == "sensors/joint_angle":
+                names = [limb.joint_names[i] if limb is not None and i < limb.n_joints else f"j{i}"
+                         for i in range(width)]
+                rec.log(path, rr.SeriesLines(names=names, colors=[_PALETTE[i % 10] for i in range(width)]),
+                        static=True)
+                for i, sub in buf.extract.items():
+                    if i < width:
+                        rec.log(f"{path}/{sub}", rr.SeriesLines(names=[names[i]], colors=[_PALETTE[i % 10]]),
+                                static=True)
+            elif leaf == "params/c_prime":
+                rec.log(path, rr.SeriesLines(names=["C′"], colors=[(0, 0, 0)], widths=[2.0]), static=True)
+            elif leaf == "reflex/marker":
+                rec.log(path, rr.SeriesPoints(names=["reflex"], colors=[(220, 0, 0)], markers=["cross"],
+                                              marker_sizes=[6.0]), static=True)
+
+
+def _shade(rgb: tuple[int, int, int], leaf: str) -> tuple[int, int, int]:
+    """Measured length in the muscle's color, the final reference lighter, the base lighter still."""
+    mix = {"command/ref_length": 0.45, "sensors/ref_length": 0.3,
+           "base/ref_length": 0.7}.get(leaf, 0.0)
+    return tuple(int(c + (255 - c) * mix) for c in rgb)  # type: ignore[return-value]
+
+
+def message_count(stats: RecorderStats, type_name: str) -> int:
+    """How many decoded messages of ``type_name`` were received over all keys (tests, reports)."""
+    return sum(s.decoded for s in stats.streams.values() if s.type == type_name)
+
+

@@ -1,0 +1,2 @@
+"""The scenario process: a scenario file played into the network, the run traced and summarised.
+"""

@@ -1,0 +1,141 @@
+"""``musclenet scenario FILE``: play a scenario into the network and keep the numbers.
+
+The node waits for the plant (and for the limbs and posture node the scenario addresses),
+sends every timed request at once — disturbances to the plant, targets to the posture node,
+parameter changes to the limbs, each stamped with its sim time — then declares its
+liveliness token (a plant started with ``--wait-for scenario`` begins ticking only then).
+While the run goes on it traces every sensor frame, command, base, reflex and node event.
+When the sim reaches the scenario's duration, or the plant goes away, it writes
+``trace.npz``, ``events.json`` and ``summary.json`` into ``--out`` and exits 0.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from musclenet.nodes.scenario.scenario_file import Scenario, ScenarioError
+from musclenet.nodes.scenario.summary import format_summary, summarize
+from musclenet.nodes.scenario.trace import Trace
+from musclenet.protocol import keys
+from musclenet.protocol.codec import decode, decode_as
+from musclenet.protocol.errors import ProtocolError
+from musclenet.protocol.messages import NodeInfo, PlantInfo, ReflexParams, SensorFrame
+from musclenet.protocol.runtime.node import (
+    NodeRuntime,
+    add_observer_priority_argument,
+    yield_cpu_to_control_loop,
+)
+from musclenet.protocol.session import add_network_arguments, network_options
+
+OBSERVED = (keys.SENSORS, keys.COMMAND, keys.BASE, keys.REFLEX, keys.EVENTS)
+
+
+def _wait_query(rt: NodeRuntime, key: str, what: str, timeout: float) -> bytes | None:
+    deadline = time.monotonic() + timeout
+    announced = False
+    while not rt.stop and time.monotonic() < deadline:
+        for payload in rt.query(key, timeout=1.0):
+            return payload
+        if not announced:
+            print(f"[scenario] waiting for {what} ({key})", flush=True)
+            announced = True
+        rt.stop.wait(0.05)
+    return None
+
+
+def play(rt: NodeRuntime, scenario: Scenario, out: Path, wait_timeout: float) -> int:
+    """The whole node: returns the exit code."""
+    root, robot = rt.opts.root, rt.opts.robot
+    inboxes = [rt.inbox(f"{root}/{robot}/*/{stream}") for stream in OBSERVED]
+    plant_tokens = rt.liveliness_inbox(f"{root}/{robot}/{keys.ALIVE}/{keys.PLANT}/**")
+    payload = _wait_query(rt, rt.key(keys.PLANT, keys.INFO), "the plant", wait_timeout)
+    if payload is None:
+        return 0 if rt.stop else 1
+    plant = decode_as(payload, PlantInfo)
+    base_params: dict[str, ReflexParams] = {}
+    for limb in sorted({p.limb for p in scenario.params}):
+        got = _wait_query(rt, rt.key(limb, keys.PARAMS), f"limb {limb}", wait_timeout)
+        if got is None:
+            return 0 if rt.stop else 1
+        base_params[limb] = decode_as(got, ReflexParams)
+    if scenario.targets and _wait_query(rt, rt.key("posture", keys.INFO), "the posture node",
+                                        wait_timeout) is None:
+        return 0 if rt.stop else 1
+    time.sleep(0.1)  # let subscriptions of freshly found nodes settle on this session
+    for target in scenario.targets:
+        rt.publish(rt.key(target.limb, keys.TARGET), target)
+    for dist in scenario.disturbances:
+        rt.publish(rt.key(keys.PLANT, keys.DISTURBANCE), dist)
+    for timed in scenario.params:
+        msg = timed.message(plant.control_hz, base_params.get(timed.limb))
+        base_params[timed.limb] = msg
+        rt.publish(rt.key(timed.limb, keys.PARAMS_SET), msg)
+    print(f"[scenario] {scenario.name}: sent {len(scenario.targets)} target(s), "
+          f"{len(scenario.disturbances)} disturbance(s), {len(scenario.params)} parameter change(s)",
+          flush=True)
+    rt.announce()
+    trace = Trace()
+    t_last = {lb.name: -1.0 for lb in plant.limbs}
+
+    def take_all() -> bool:
+        got = False
+        for inbox in inboxes:
+            for rx in inbox.drain():
+                got = True
+                try:
+                    msg = decode(rx.payload)
+                except ProtocolError as exc:
+                    rt.bad_input("observed", rx.key, exc)
+                    continue
+                trace.add(msg)
+                if isinstance(msg, SensorFrame):
+                    t_last[msg.limb] = max(t_last.get(msg.limb, -1.0), msg.t)
+        return got
+
+    t_end = scenario.duration - 0.5 / plant.control_hz if scenario.duration > 0 else float("inf")
+    while not rt.stop:
+        got = take_all()
+        if min(t_last.values()) >= t_end:
+            break
+        if any(rx.payload == b"DELETE" for rx in plant_tokens.drain()):
+            print("[scenario] the plant went away", flush=True)
+            time.sleep(0.1)
+            take_all()
+            break
+        if not got:
+            rt.stop.wait(0.005)
+    trace.save(out)
+    by_limb = {name: lt.arrays("x") for name, lt in trace.limbs.items()}
+    by_limb = {name: {k.partition("/")[2]: v for k, v in arr.items()} for name, arr in by_limb.items()}
+    first = min((d.t_apply for d in scenario.disturbances), default=None)
+    stop = scenario.duration if scenario.duration > 0 else None
+    summary = summarize(by_limb, {"reflexes": trace.reflexes}, plant, first, stop)
+    (out / "summary.json").write_text(json.dumps({"scenario": scenario.name, "limbs": summary}, indent=1))
+    c_prime = next(iter(base_params.values())).c_prime if base_params else 15.0
+    print(format_summary(summary, c_prime), flush=True)
+    return 0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_observer_priority_argument(parser)
+    parser.add_argument("file", type=Path, help="scenario TOML file")
+    parser.add_argument("--out", type=Path, default=Path("runs/scenario"),
+                        help="directory for trace.npz, events.json, summary.json")
+    parser.add_argument("--wait-timeout", type=float, default=60.0,
+                        help="seconds to wait for the plant, limbs and posture node (default 60)")
+    add_network_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    yield_cpu_to_control_loop(args.nice)
+    try:
+        scenario = Scenario.from_file(args.file)
+    except ScenarioError as exc:
+        print(f"musclenet scenario: {exc}", flush=True)
+        return 2
+    with NodeRuntime(network_options(args), "scenario", "scenario",
+                     info=lambda: NodeInfo(kind="scenario", name="scenario")) as rt:
+        rt.stop.install()
+        return play(rt, scenario, args.out, args.wait_timeout)

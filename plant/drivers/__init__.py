@@ -1,0 +1,3 @@
+"""Drivers other than the simulated Musashi: mock (mirrors commands), replay (a recorded run),
+synthetic (scripted tension jumps).
+"""

@@ -1,0 +1,482 @@
+"""``MujocoDriver``: the simulated Musashi-like arms behind the ``Driver`` interface.
+
+Per physics substep: ``mj_step1`` → elastic-element tension from the fresh tendon lengths and
+the motors' wire lengths → tendon motor ``ctrl = −f`` → ``mj_step2`` → motor update (stiffness
+law, speed/acceleration/tension limits). Everything per muscle is a NumPy array over all muscles
+of both arms. Physical parameters and their reasons: plant/README.md.
+
+Sensors (``read``): tension = elastic-element tension + seeded Gaussian load-cell noise; length
+= the motor-side wire length ``w`` (encoder; excludes the elastic elongation) + optional noise;
+joint angle = qpos + seeded potentiometer noise (evaluation only).
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from musclenet.plant.driver import (
+    Disturbance,
+    Driver,
+    DriverError,
+    FloatArray,
+    LimbDescription,
+    LimbState,
+    RobotDescription,
+)
+from musclenet.plant.musashi import muscle_table
+from musclenet.plant.musashi.disturbances import Disturbances
+from musclenet.plant.musashi.elastic import ElasticElement
+from musclenet.plant.musashi.motor import MotorBank, MotorParams
+
+XML_PATH = Path(__file__).with_name("musashi_arms.xml")
+LIMBS: dict[str, str] = {"left_arm": "left", "right_arm": "right"}  # limb name -> MJCF prefix
+DOFS = muscle_table.DOF_SUFFIXES
+BENT_90: tuple[float, ...] = (0.0, 0.0, 0.0, -1.57, 0.0)
+
+
+@dataclass(frozen=True)
+class MujocoConfig:
+    """Everything the simulated robot is made of besides the MJCF geometry. SI units."""
+
+    physics_hz: float = 1000.0
+    control_hz: float = 500.0
+    motor_hz: float = 500.0  # rate of the motor driver's tension/speed loop (<= physics_hz)
+    seed: int = 0
+    # sensors
+    tension_noise: float = 0.5  # N, load-cell noise std
+    length_noise: float = 0.0  # m, encoder noise std (encoders are effectively exact)
+    angle_noise: float = 0.002  # rad, potentiometer noise std
+    # elastic element f = f0 (exp(k dn) - 1)
+    elastic_f0: float = 8.0  # N
+    elastic_k: float = 400.0  # 1/m
+    max_tension: float = 500.0  # N, motor / load-cell physical maximum
+    # motor layer (length-based muscle stiffness control on a geared motor)
+    t_const: float = 10.0  # N
+    k_stiff: float = 5000.0  # N/m
+    tension_gain: float = 1.0e-3  # m/s per N
+    v_max: float = 0.12  # m/s
+    a_max: float = 5.0  # m/s^2
+    tau_v: float = 0.005  # s
+    # wire path (overrides the MJCF values when not None)
+    tendon_frictionloss: float | None = None  # N
+    tendon_damping: float | None = None  # N s/m
+    # initial state
+    pretension: float = 30.0  # N, holding tension before gravity balancing
+    min_tension: float = 15.0  # N, floor for the gravity-balanced holding tensions
+    initial_posture: dict[str, tuple[float, ...]] = field(
+        default_factory=lambda: {"left_arm": BENT_90, "right_arm": BENT_90}
+    )
+    settle_seconds: float = 1.0
+    xml_path: str = str(XML_PATH)
+
+    def __post_init__(self) -> None:
+        if self.physics_hz <= 0 or self.control_hz <= 0 or self.physics_hz < self.control_hz:
+            raise ValueError("need physics_hz >= control_hz > 0")
+        if not 0 < self.motor_hz <= self.physics_hz:
+            raise ValueError("need 0 < motor_hz <= physics_hz")
+        for limb, q in self.initial_posture.items():
+            if limb not in LIMBS or len(q) != len(DOFS):
+                raise ValueError(f"initial_posture[{limb!r}] must be 5 angles of a known limb")
+
+
+def default_config(**overrides: object) -> MujocoConfig:
+    """The default physical configuration, with keyword overrides."""
+    return replace(MujocoConfig(), **overrides)  # type: ignore[arg-type]
+
+
+def config_from_options(options: Mapping[str, str]) -> MujocoConfig:
+    """``MujocoConfig`` from ``key=value`` strings (unknown keys raise ValueError)."""
+    fields = MujocoConfig.__dataclass_fields__
+    kw: dict[str, object] = {}
+    posture = dict(MujocoConfig().initial_posture)
+    for key, value in options.items():
+        if key.startswith("posture_") and key[len("posture_"):] in LIMBS:
+            angles = tuple(float(x) for x in value.split(","))
+            posture[key[len("posture_"):]] = angles
+        elif key == "seed":
+            kw["seed"] = int(value)
+        elif key == "xml_path":
+            kw["xml_path"] = value
+        elif key in fields and key != "initial_posture":
+            kw[key] = None if value.lower() == "none" else float(value)
+        else:
+            raise ValueError(f"MujocoDriver: unknown option {key!r}")
+    kw["initial_posture"] = posture
+    return MujocoConfig(**kw)  # type: ignore[arg-type]
+
+
+class MujocoDriver(Driver):
+    """Two simulated 5-DOF arms with 10 wire muscles each (see module docstring)."""
+
+    def __init__(self, config: MujocoConfig | None = None) -> None:
+        self.cfg = config or default_config()
+        self.table = muscle_table.load()
+        self.m = mujoco.MjModel.from_xml_path(self.cfg.xml_path)
+        self.m.opt.timestep = 1.0 / self.cfg.physics_hz
+        self.elastic = ElasticElement(self.cfg.elastic_f0, self.cfg.elastic_k, self.cfg.max_tension)
+        self.motor_params = MotorParams(
+            self.cfg.t_const, self.cfg.k_stiff, self.cfg.tension_gain,
+            self.cfg.v_max, self.cfg.a_max, self.cfg.tau_v,
+        )
+        self._index_model()
+        if self.cfg.tendon_frictionloss is not None:
+            self.m.tendon_frictionloss[self.tendon_ids] = self.cfg.tendon_frictionloss
+        if self.cfg.tendon_damping is not None:
+            self.m.tendon_damping[self.tendon_ids] = self.cfg.tendon_damping
+        self.m.actuator_ctrlrange[self.actuator_ids] = (-self.cfg.max_tension, 0.0)
+        self._scratch = mujoco.MjData(self.m)
+        self._length_limits()
+        self._description = self._describe()
+        self.d: mujoco.MjData | None = None
+        self._active = False
+        self._initialised = False
+
+    @classmethod
+    def from_options(cls, options: Mapping[str, str]) -> MujocoDriver:
+        """Build from string options: any scalar ``MujocoConfig`` field (``seed``,
+        ``physics_hz``, ``tension_noise``, ...) plus ``posture_<limb>=a,b,c,d,e`` (rad)."""
+        return cls(config_from_options(options))
+
+    # ---- model indexing / description ---------------------------------------------------
+    def _index_model(self) -> None:
+        m = self.m
+        name = lambda obj, n: mujoco.mj_name2id(m, obj, n)  # noqa: E731
+        self.limb_tendons: dict[str, np.ndarray] = {}
+        self.limb_qadr: dict[str, np.ndarray] = {}
+        self.limb_qslice: dict[str, slice | np.ndarray] = {}
+        self.limb_dof: dict[str, np.ndarray] = {}
+        self.limb_joint_ids: dict[str, np.ndarray] = {}
+        self.limb_slice: dict[str, slice] = {}
+        tendons, actuators = [], []
+        for limb, prefix in LIMBS.items():
+            t = [name(mujoco.mjtObj.mjOBJ_TENDON, mu.tendon_name(prefix))
+                 for mu in self.table.muscles]
+            a = [name(mujoco.mjtObj.mjOBJ_ACTUATOR, f"{prefix}_m{mu.number:02d}_motor")
+                 for mu in self.table.muscles]
+            j = [name(mujoco.mjtObj.mjOBJ_JOINT, f"{prefix}_{s}") for s in DOFS]
+            missing = [x for x, i in zip(self.table.names + DOFS, t + j, strict=True) if i < 0]
+            if missing or min(a) < 0:
+                raise DriverError(f"MJCF lacks {missing or 'actuators'} for limb {limb}")
+            start = len(tendons)
+            self.limb_slice[limb] = slice(start, start + len(t))
+            tendons += t
+            actuators += a
+            self.limb_tendons[limb] = np.array(t)
+            self.limb_joint_ids[limb] = np.array(j)
+            self.limb_qadr[limb] = m.jnt_qposadr[j].copy()
+            qa = self.limb_qadr[limb]
+            self.limb_qslice[limb] = (slice(int(qa[0]), int(qa[0]) + len(qa))
+                                      if np.array_equal(qa, np.arange(qa[0], qa[0] + len(qa)))
+                                      else qa)
+            self.limb_dof[limb] = m.jnt_dofadr[j].copy()
+        self.tendon_ids = np.array(tendons)
+        self.actuator_ids = np.array(actuators)
+        self.n = len(tendons)
+        # Hot path assumes tendons/actuators 0..n-1 in our order (true for the generated MJCF).
+        self._contiguous = bool(
+            np.array_equal(self.tendon_ids, np.arange(self.n))
+            and np.array_equal(self.actuator_ids, np.arange(self.n))
+            and m.nu == self.n
+        )
+
+    def _length_limits(self) -> None:
+        """Reference/wire length range per muscle from the tendon lengths over the joint range.
+
+        Sampled once on a fixed grid of postures (seed-independent). length_max leaves 20 mm of
+        slack; length_min allows holding the largest tension at the shortest path.
+        """
+        rng = np.random.default_rng(12345)
+        lo_all = np.full(self.n, np.inf)
+        hi_all = np.full(self.n, -np.inf)
+        for limb in LIMBS:
+            jr = self.m.jnt_range[self.limb_joint_ids[limb]]
+            qs = rng.uniform(jr[:, 0], jr[:, 1], size=(400, len(DOFS)))
+            qs = np.vstack([qs, jr[:, 0], jr[:, 1], np.zeros(len(DOFS))])
+            sl = self.limb_slice[limb]
+            for q in qs:
+                L = self.tendon_lengths_at(limb, q)
+                lo_all[sl] = np.minimum(lo_all[sl], L)
+                hi_all[sl] = np.maximum(hi_all[sl], L)
+        hold = float(self.elastic.dn_max) + (self.cfg.max_tension - self.cfg.t_const) / self.cfg.k_stiff
+        self.length_min = lo_all - hold - 0.01
+        self.length_max = hi_all + 0.02
+
+    def _describe(self) -> RobotDescription:
+        limbs = []
+        for limb, _prefix in LIMBS.items():
+            jr = self.m.jnt_range[self.limb_joint_ids[limb]]
+            sl = self.limb_slice[limb]
+            limbs.append(LimbDescription(
+                name=limb,
+                muscle_names=self.table.names,
+                muscle_numbers=self.table.numbers,
+                joint_names=tuple(f"{LIMBS[limb]}_{s}" for s in DOFS),
+                joint_lower=tuple(float(x) for x in jr[:, 0]),
+                joint_upper=tuple(float(x) for x in jr[:, 1]),
+                length_min=tuple(float(x) for x in self.length_min[sl]),
+                length_max=tuple(float(x) for x in self.length_max[sl]),
+                max_length_rate=self.cfg.v_max,
+                max_tension=self.cfg.max_tension,
+                inhibition=self.table.inhibition_indices(),
+                antagonists=self.table.antagonist_indices(),
+                spring_k=self.elastic.k,
+                spring_f0=self.elastic.f0,
+            ))
+        return RobotDescription(
+            robot="musashi_arms_sim",
+            limbs=tuple(limbs),
+            control_hz=self.cfg.control_hz,
+            physics_hz=self.cfg.physics_hz,
+            extra={
+                "length_meaning": "motor-side wire length (encoder), excludes elastic elongation",
+                "elastic": {"f0": self.elastic.f0, "k": self.elastic.k,
+                            "f_max": self.elastic.f_max},
+                "stiffness_control": {"t_const": self.cfg.t_const, "k_stiff": self.cfg.k_stiff},
+                "spring_k": self.elastic.k,
+                "spring_f0": self.elastic.f0,
+                "seed": self.cfg.seed,
+            },
+        )
+
+    def describe(self) -> RobotDescription:
+        return self._description
+
+    # ---- kinematic helpers (public: the posture node builds h(θ) from these) ---------------
+    def _set_scratch(self, limb: str, q: FloatArray) -> mujoco.MjData:
+        if limb not in LIMBS:
+            raise DriverError(f"unknown limb {limb!r}; have {sorted(LIMBS)}")
+        q = np.asarray(q, dtype=np.float64)
+        if q.shape != (len(DOFS),) or not np.all(np.isfinite(q)):
+            raise DriverError(f"posture must be {len(DOFS)} finite angles, got {q!r}")
+        s = self._scratch
+        s.qpos[:] = self.m.qpos0
+        s.qpos[self.limb_qadr[limb]] = q
+        mujoco.mj_kinematics(self.m, s)
+        mujoco.mj_comPos(self.m, s)
+        mujoco.mj_tendon(self.m, s)
+        return s
+
+    def tendon_lengths_at(self, limb: str, q: FloatArray) -> FloatArray:
+        """Muscle path lengths (m, table order) of ``limb`` at joint posture ``q`` (5 rad)."""
+        s = self._set_scratch(limb, q)
+        return s.ten_length[self.limb_tendons[limb]].copy()
+
+    def moment_arms_at(self, limb: str, q: FloatArray) -> FloatArray:
+        """(n_joints, n_muscles) moment arms in m: joint torque = R @ tension; R = −∂L/∂q."""
+        s = self._set_scratch(limb, q)
+        J = np.zeros((self.m.ntendon, self.m.nv))
+        mujoco.mju_sparse2dense(J, s.ten_J, self.m.ten_J_rownnz, self.m.ten_J_rowadr,
+                                self.m.ten_J_colind)
+        return -J[np.ix_(self.limb_tendons[limb], self.limb_dof[limb])].T.copy()
+
+    def gravity_torque_at(self, limb: str, q: FloatArray) -> FloatArray:
+        """Joint torques (N m) needed to hold ``limb`` still at ``q`` against gravity."""
+        s = self._set_scratch(limb, q)
+        s.qvel[:] = 0.0
+        mujoco.mj_forward(self.m, s)
+        return s.qfrc_bias[self.limb_dof[limb]].copy()
+
+    def reference_lengths_for(self, limb: str, q: FloatArray, tension: FloatArray) -> FloatArray:
+        """Reference lengths that hold posture ``q`` with muscle tensions ``tension`` (N).
+
+        Inverts the series chain: wire length w = L(q) − Δn(f), then the stiffness law
+        f = T_const + K (w − l_ref) gives l_ref = w − (f − T_const)/K (for f ≥ T_const).
+        """
+        f = np.asarray(tension, dtype=np.float64)
+        w = self.tendon_lengths_at(limb, q) - self.elastic.elongation(f)
+        return w - np.maximum(f - self.cfg.t_const, 0.0) / self.cfg.k_stiff
+
+    def holding_tensions(self, limb: str, q: FloatArray, pretension: float | None = None,
+                         balance_gravity: bool = True) -> FloatArray:
+        """Tensions near ``pretension`` whose joint torques balance gravity at ``q``.
+
+        Minimum-norm change from the uniform pretension (active-set, floors at min_tension).
+        """
+        f0 = self.cfg.pretension if pretension is None else float(pretension)
+        n = len(self.table.muscles)
+        f = np.full(n, f0)
+        if not balance_gravity:
+            return f
+        R = self.moment_arms_at(limb, q)
+        tau = self.gravity_torque_at(limb, q)
+        free = np.ones(n, dtype=bool)
+        floor = min(self.cfg.min_tension, f0)
+        for _ in range(n):
+            fixed_t = R[:, ~free] @ f[~free] if (~free).any() else 0.0
+            base = np.full(int(free.sum()), f0)
+            rhs = tau - fixed_t - R[:, free] @ base
+            f[free] = base + np.linalg.pinv(R[:, free]) @ rhs
+            low = free & (f < floor)
+            if not low.any():
+                break
+            f[low] = floor
+            free &= ~low
+        return np.clip(f, 0.0, self.cfg.max_tension)
+
+    def initial_references(self, limb: str, q: FloatArray,
+                           pretension: float | None = None) -> FloatArray:
+        """References (m) that hold ``limb`` at ``q`` with a gravity-balanced pretension."""
+        return self.reference_lengths_for(limb, q, self.holding_tensions(limb, q, pretension))
+
+    # ---- lifecycle ----------------------------------------------------------------------
+    def configure(self) -> None:
+        if self.d is not None:
+            return
+        self.d = mujoco.MjData(self.m)
+        self.motors = MotorBank(self.motor_params, self.length_min, self.length_max)
+        self.l_ref = np.zeros(self.n)
+        self.f = np.zeros(self.n)
+        self._dn = np.zeros(self.n)
+        self._rng = np.random.default_rng(self.cfg.seed)
+        self._h = float(self.m.opt.timestep)
+        self._motor_every = max(1, int(round(self.cfg.physics_hz / self.cfg.motor_hz)))
+        self._motor_h = self._motor_every * self._h
+        self._substep = 0
+        self._debt = 0.0
+        self.dist = Disturbances(self.m, self.d, LIMBS)
+
+    def activate(self) -> None:
+        if self.d is None:
+            self.configure()
+        if not self._initialised:
+            self._initial_state()
+            self._initialised = True
+        self._active = True
+
+    def deactivate(self) -> None:
+        self._active = False  # references stay; physics only advances on read
+
+    def close(self) -> None:
+        self._active = False
+        self.d = None
+
+    def _initial_state(self) -> None:
+        """Command the configured posture with pretension, then let it settle."""
+        d = self.d
+        assert d is not None
+        mujoco.mj_resetData(self.m, d)
+        w0 = np.zeros(self.n)
+        for limb in LIMBS:
+            q = np.asarray(self.cfg.initial_posture.get(limb, BENT_90), dtype=np.float64)
+            d.qpos[self.limb_qadr[limb]] = q
+            f = self.holding_tensions(limb, q)
+            sl = self.limb_slice[limb]
+            w0[sl] = self.tendon_lengths_at(limb, q) - self.elastic.elongation(f)
+            self.l_ref[sl] = self.reference_lengths_for(limb, q, f)
+        np.clip(self.l_ref, self.length_min, self.length_max, out=self.l_ref)
+        self.motors.reset(w0)
+        mujoco.mj_forward(self.m, d)
+        self._integrate(int(round(self.cfg.settle_seconds * self.cfg.physics_hz)))
+
+    # ---- physics ------------------------------------------------------------------------
+    def _integrate(self, nsteps: int) -> None:
+        m, d, el, mot = self.m, self.d, self.elastic, self.motors
+        assert d is not None
+        n, dn, f, l_ref = self.n, self._dn, self.f, self.l_ref
+        every, hm = self._motor_every, self._motor_h
+        k, f0, dn_max = el.k, el.f0, el.dn_max
+        ten = d.ten_length[:n] if self._contiguous else None
+        ctrl = d.ctrl
+        dist = self.dist
+        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
+        sub, mx, expm1 = np.subtract, np.maximum, np.expm1
+        for _ in range(nsteps):
+            step1(m, d)
+            L = ten if ten is not None else d.ten_length[self.tendon_ids]
+            mot.yield_to(L, dn_max)  # tension limit: back-drive beyond f_max
+            sub(L, mot.w, out=dn)
+            mx(dn, 0.0, out=dn)  # slack -> 0; yield_to already bounds dn <= dn_max
+            dn *= k
+            expm1(dn, out=f)
+            f *= f0
+            if ten is not None:
+                np.negative(f, out=ctrl)
+            else:
+                ctrl[self.actuator_ids] = -f
+            if dist.impacts:
+                dist.step_forces()
+            step2(m, d)
+            self._substep += 1
+            if self._substep % every == 0:
+                mot.step(f, l_ref, hm)
+        mot.enforce_travel()
+
+    def _need_active(self) -> None:
+        if not self._active or self.d is None:
+            raise DriverError("driver is not active: call configure() and activate() first")
+
+    def read(self, t: float, dt: float) -> dict[str, LimbState]:
+        self._need_active()
+        if not np.isfinite(dt) or dt < 0:
+            raise DriverError(f"dt must be finite and >= 0, got {dt}")
+        self._debt += dt
+        nsteps = int(np.floor(self._debt / self._h + 1e-9))
+        self._debt -= nsteps * self._h
+        self._integrate(nsteps)
+        return self._sense()
+
+    def _sense(self) -> dict[str, LimbState]:
+        d, cfg = self.d, self.cfg
+        assert d is not None
+        n = self.n
+        # One draw per read for all sensors keeps the stream reproducible and cheap.
+        z = self._rng.standard_normal(2 * n + len(LIMBS) * len(DOFS))
+        tension = self.f + cfg.tension_noise * z[:n]
+        np.maximum(tension, 0.0, out=tension)
+        length = self.motors.w + cfg.length_noise * z[n:2 * n]
+        out = {}
+        for k, limb in enumerate(LIMBS):
+            sl = self.limb_slice[limb]
+            za = z[2 * n + k * len(DOFS):2 * n + (k + 1) * len(DOFS)]
+            q = d.qpos[self.limb_qslice[limb]] + cfg.angle_noise * za
+            out[limb] = LimbState(tension=tension[sl], length=length[sl], joint_angle=q)
+        return out
+
+    def write(self, t: float, dt: float, commands: dict[str, FloatArray]) -> dict[str, FloatArray]:
+        """Set reference lengths. Wrong limb/shape or non-finite values raise DriverError and
+        nothing is applied; finite values outside [length_min, length_max] are clamped.
+        Returns the references of every limb after clamping."""
+        self._need_active()
+        checked: list[tuple[slice, np.ndarray]] = []
+        for limb, cmd in commands.items():
+            sl = self.limb_slice.get(limb)
+            if sl is None:
+                raise DriverError(f"unknown limb {limb!r}; have {sorted(LIMBS)}")
+            arr = np.asarray(cmd, dtype=np.float64)
+            if arr.shape != (sl.stop - sl.start,):
+                raise DriverError(f"{limb}: expected {sl.stop - sl.start} lengths, got {arr.shape}")
+            if not np.isfinite(arr).all():
+                raise DriverError(f"{limb}: reference lengths must be finite, got {arr}")
+            checked.append((sl, arr))
+        l_ref = self.l_ref
+        for sl, arr in checked:  # all validated before anything is applied
+            np.minimum(arr, self.length_max[sl], out=l_ref[sl])
+            np.maximum(l_ref[sl], self.length_min[sl], out=l_ref[sl])
+        return {limb: l_ref[sl].copy() for limb, sl in self.limb_slice.items()}
+
+    def disturb(self, request: Disturbance) -> None:
+        self._need_active()
+        self.dist.apply(request)
+
+    # ---- evaluation helpers (not part of the Driver interface) ----------------------------
+    @property
+    def sim_time(self) -> float:
+        """Simulated seconds since activation started (includes the settling time)."""
+        return 0.0 if self.d is None else float(self.d.time)
+
+    def joint_angles(self, limb: str) -> FloatArray:
+        """Noise-free joint angles (rad) of ``limb`` (ground truth for tests/evaluation)."""
+        assert self.d is not None
+        return self.d.qpos[self.limb_qadr[limb]].copy()
+
+    def true_tensions(self, limb: str) -> FloatArray:
+        """Noise-free elastic-element tensions (N) of ``limb``."""
+        return self.f[self.limb_slice[limb]].copy()
+
+    def references(self, limb: str) -> FloatArray:
+        """Current reference lengths (m) of ``limb``."""
+        return self.l_ref[self.limb_slice[limb]].copy()
