@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from musclenet.nodes.reflex import golgi as arc_golgi, reciprocal as arc_reciprocal
+from musclenet.nodes.reflex import golgi as arc_golgi
+from musclenet.nodes.reflex import reciprocal as arc_reciprocal
 from musclenet.nodes.reflex.delay import DelayLine
 from musclenet.nodes.reflex.golgi import GolgiSettings, GolgiState
 from musclenet.nodes.reflex.reciprocal import RecipSettings, RecipState
@@ -185,4 +186,4 @@ def test_state_never_mutated() -> None:
     s = GolgiSettings(enabled=True, threshold=10.0, gain=0.0, relax=0.01, recovery=0.1)
     st = GolgiState.initial(2)
     arc_golgi.step(st, 0.0, np.array([50.0, 50.0]), s)
-    assert st.level.tolist() == [0.0, 0.0] and st.t_level.tolist() == [-math.inf, -math.inf]
+    assert st.amplitude.tolist() == [0.0, 0.0] and st.t_start.tolist() == [-math.inf, -math.inf]

@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
-from musclenet.nodes.reflex.stretch import TIME_EPS
+from musclenet.nodes.reflex.ramp import TIME_EPS
 
 T = TypeVar("T")
 

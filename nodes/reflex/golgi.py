@@ -20,12 +20,11 @@ Behaviour, per muscle i, on each frame it is given (sim time t, tension f):
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from musclenet.nodes.reflex.stretch import TIME_EPS, BoolArray, FloatArray
+from musclenet.nodes.reflex.ramp import BoolArray, FloatArray, Ramps
 
 
 @dataclass(frozen=True)
@@ -40,26 +39,18 @@ class GolgiSettings:
 
 
 @dataclass(frozen=True, eq=False)
-class GolgiState:
-    """Per-muscle relaxation, as the level it was last raised to and when. Never mutated."""
-
-    level: FloatArray  # m, relaxation at t_level
-    t_level: FloatArray  # s (-inf: never)
-    recovery: FloatArray  # s, the recovery each relaxation was raised with
+class GolgiState(Ramps):
+    """Per-muscle relaxation (ramps that lengthen the reference): ``amplitude`` is the level it
+    was last raised to at ``t_start``, ``duration`` the recovery it was raised with. Never
+    mutated."""
 
     @classmethod
     def initial(cls, n_muscles: int) -> GolgiState:
-        return cls(level=np.zeros(n_muscles), t_level=np.full(n_muscles, -math.inf),
-                   recovery=np.ones(n_muscles))
+        return cls(**Ramps.idle(n_muscles))
 
     def active(self, t: float) -> BoolArray:
-        """Muscles whose relaxation is not yet back to 0 at time ``t``."""
-        return ((t - self.t_level) < self.recovery - TIME_EPS) & (self.level > 0.0)
-
-    def offsets(self, t: float) -> FloatArray:
-        """Reference offsets (m, positive = lengthened) at time ``t``."""
-        remaining = 1.0 - (t - self.t_level) / self.recovery
-        return np.where(self.active(t), self.level * np.clip(remaining, 0.0, 1.0), 0.0)
+        """Muscles whose relaxation is not yet back to 0 at time ``t`` (a zero level is idle)."""
+        return super().active(t) & (self.amplitude > 0.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,11 +81,7 @@ def step(state: GolgiState, t: float, tension: FloatArray, settings: GolgiSettin
     raise_ = (want > 0.0) & (want >= current)
     if not raise_.any():
         return GolgiResult(state=state, offsets=current, onsets=())
-    level, t_level, recovery = state.level.copy(), state.t_level.copy(), state.recovery.copy()
-    level[raise_] = want[raise_]
-    t_level[raise_] = t
-    recovery[raise_] = settings.recovery
-    new = GolgiState(level=level, t_level=t_level, recovery=recovery)
+    new = GolgiState(**state.restarted(raise_, t, want[raise_], settings.recovery))
     fresh = np.flatnonzero(raise_ & (current <= 0.0))
     onsets = tuple((int(i), float(tension[i] - settings.threshold), float(want[i])) for i in fresh)
     return GolgiResult(state=new, offsets=new.offsets(t), onsets=onsets)

@@ -14,13 +14,13 @@ progress finish (no step). A relaxation keeps the amount and time it started wit
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from musclenet.nodes.reflex.stretch import TIME_EPS, BoolArray, FloatArray, index_matrix
+from musclenet.nodes.reflex.ramp import BoolArray, Ramps
+from musclenet.nodes.reflex.stretch import index_matrix
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,25 +41,12 @@ class RecipSettings:
 
 
 @dataclass(frozen=True, eq=False)
-class RecipState:
-    """Per-muscle relaxation in progress. Never mutated."""
-
-    t_start: FloatArray  # s (-inf: never)
-    amplitude: FloatArray  # m
-    duration: FloatArray  # s
+class RecipState(Ramps):
+    """Per-muscle relaxation in progress (ramps that lengthen the reference). Never mutated."""
 
     @classmethod
     def initial(cls, n_muscles: int) -> RecipState:
-        return cls(t_start=np.full(n_muscles, -math.inf), amplitude=np.zeros(n_muscles),
-                   duration=np.ones(n_muscles))
-
-    def active(self, t: float) -> BoolArray:
-        return (t - self.t_start) < self.duration - TIME_EPS
-
-    def offsets(self, t: float) -> FloatArray:
-        """Reference offsets (m, positive = lengthened) at time ``t``."""
-        remaining = 1.0 - (t - self.t_start) / self.duration
-        return np.where(self.active(t), self.amplitude * np.clip(remaining, 0.0, 1.0), 0.0)
+        return cls(**Ramps.idle(n_muscles))
 
 
 def start(state: RecipState, t: float, agonists: Sequence[tuple[int, float]], excluded: BoolArray,
@@ -77,9 +64,5 @@ def start(state: RecipState, t: float, agonists: Sequence[tuple[int, float]], ex
     if not chosen:
         return state, ()
     idx = np.array(sorted(chosen))
-    t_start, amplitude, duration = state.t_start.copy(), state.amplitude.copy(), state.duration.copy()
-    t_start[idx] = t
-    amplitude[idx] = settings.relax
-    duration[idx] = settings.time
     onsets = tuple((j, chosen[j][0], chosen[j][1]) for j in sorted(chosen))
-    return RecipState(t_start=t_start, amplitude=amplitude, duration=duration), onsets
+    return RecipState(**state.restarted(idx, t, settings.relax, settings.time)), onsets

@@ -1,7 +1,7 @@
 """The stretch-reflex core: a pure function of (state, sensor frame, settings).
 
 No Zenoh, no clock, no Rerun: time is the frame's sim time ``t``, so the same frames give
-the same outputs, bit for bit. The limb process (``nodes/limb/node.py``) wraps it.
+the same outputs, bit for bit. The limb process (``nodes/limb.py``) wraps it.
 
 Behaviour (Kawaharazuka et al., Sec. III-A), per muscle i, at tick k:
 
@@ -25,22 +25,16 @@ Behaviour (Kawaharazuka et al., Sec. III-A), per muscle i, at tick k:
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
+from musclenet.nodes.reflex.ramp import TIME_EPS, BoolArray, FloatArray, Ramps
 from musclenet.protocol.messages import ReflexParams, SensorFrame
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
-
-#: Tolerance (s) of the "reflex still active" comparison. Sim time t = k / control_hz is a
-#: float, so t_trigger + Δt_loose - t_trigger can come out a few ulps below Δt_loose; without
-#: it, about one reflex in twenty would stay active (with a ~1e-18 m offset) one tick too long.
-TIME_EPS = 1e-9
+__all__ = ["TIME_EPS", "BoolArray", "FloatArray", "ReflexSettings", "ReflexState", "StepResult",
+           "Trigger", "index_matrix", "step", "stretch_estimate"]
 
 
 def stretch_estimate(length: FloatArray, tension: FloatArray, spring_k: float,
@@ -109,33 +103,22 @@ class ReflexSettings:
 
 
 @dataclass(frozen=True, eq=False)
-class ReflexState:
-    """Per-limb memory between ticks. Arrays are never mutated; ``step`` returns new ones."""
+class ReflexState(Ramps):
+    """Per-limb memory between ticks. Arrays are never mutated; ``step`` returns new ones.
+
+    The ramps (``t_start``, ``amplitude`` = Δl_stretch, ``duration`` = Δt_loose, each as the
+    reflex started with it) shorten the reference: offsets are negative.
+    """
 
     seq: int  # seq of the last frame taken (-1: none yet)
     signal: FloatArray  # last tension (or stretch estimate) per muscle, for Δ
-    t_start: FloatArray  # sim time each muscle's current reflex began (-inf: never)
-    amplitude: FloatArray  # Δl_stretch each reflex started with (m)
-    duration: FloatArray  # Δt_loose each reflex started with (s)
     gaps: int = 0  # frames that arrived after a seq gap
+
+    SIGN = -1.0
 
     @classmethod
     def initial(cls, n_muscles: int) -> ReflexState:
-        return cls(seq=-1, signal=np.zeros(n_muscles), t_start=np.full(n_muscles, -math.inf),
-                   amplitude=np.zeros(n_muscles), duration=np.ones(n_muscles))
-
-    def active(self, t: float) -> BoolArray:
-        """Muscles whose reflex is still loosening at time ``t``."""
-        return (t - self.t_start) < self.duration - TIME_EPS
-
-    def offsets(self, t: float, active: BoolArray | None = None) -> FloatArray:
-        """Reference-length offsets (m, negative = shortened) at time ``t``.
-
-        ``active``: ``self.active(t)`` if the caller has it already.
-        """
-        remaining = 1.0 - (t - self.t_start) / self.duration
-        return np.where(self.active(t) if active is None else active,
-                        -self.amplitude * np.clip(remaining, 0.0, 1.0), 0.0)
+        return cls(seq=-1, signal=np.zeros(n_muscles), **Ramps.idle(n_muscles))
 
 
 @dataclass(frozen=True)
@@ -196,10 +179,8 @@ def step(state: ReflexState, frame: SensorFrame, settings: ReflexSettings) -> St
                 fired = np.flatnonzero((delta > threshold) & eligible)
             if fired.size:
                 quiet = False
-                t_start, amplitude, duration = t_start.copy(), amplitude.copy(), duration.copy()
-                t_start[fired] = t
-                amplitude[fired] = settings.dl_stretch
-                duration[fired] = settings.dt_loose
+                ramps = state.restarted(fired, t, settings.dl_stretch, settings.dt_loose)
+                t_start, amplitude, duration = ramps["t_start"], ramps["amplitude"], ramps["duration"]
                 triggers = tuple(
                     Trigger(int(i), float(delta[i]), settings.dl_stretch,
                             tuple(int(j) for j in np.flatnonzero(settings.inhibits[i])))
