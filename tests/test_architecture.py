@@ -27,7 +27,8 @@ def test_every_subpackage_is_in_the_wheel_list() -> None:
         for init in (ROOT / top).rglob("__init__.py"):
             rel = init.parent.relative_to(ROOT / top).parts
             on_disk.add(".".join([name, *rel]))
-    assert on_disk - listed == set(), f"folders with __init__.py missing from pyproject packages: {on_disk - listed}"
+    missing = on_disk - listed
+    assert missing == set(), f"folders with __init__.py missing from pyproject packages: {missing}"
     assert listed - on_disk == set(), f"packages listed without a folder: {listed - on_disk}"
 
 

@@ -20,12 +20,13 @@ from collections.abc import Callable
 
 import pytest
 
-from musclenet.protocol.runtime.node import Inbox, Received
+from musclenet.protocol.runtime.inbox import Inbox, Received
 
-PUT_PERIOD_S = 0.5
+PUT_PERIOD_S = 1.0
 GET_TIMEOUT_S = 0.0005
-#: a get this late waited for a put, not for its timeout (scheduling noise here is < 0.1 s)
-LATE_S = 0.25
+#: a get this late waited for a put, not for its timeout (scheduling noise is far below it,
+#: even on a loaded 2-core machine)
+LATE_S = 0.5
 
 
 def _late_gets(put: Callable[[], None], get: Callable[[float], object], seconds: float) -> tuple[int, int]:
@@ -81,7 +82,7 @@ def test_the_technique_catches_simplequeue_on_this_python() -> None:
         except queue.Empty:
             return None
 
-    late, n = _late_gets(lambda: q.put(1), get, 3.0)
+    late, n = _late_gets(lambda: q.put(1), get, 5.0)
     assert late > 0, f"0 of {n} SimpleQueue gets were late: the storm no longer reproduces the hang"
 
 

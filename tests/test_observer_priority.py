@@ -9,7 +9,7 @@ import pytest
 
 PROBE = """
 import os, threading
-from musclenet.protocol.runtime.node import yield_cpu_to_control_loop
+from musclenet.protocol.runtime.priority import yield_cpu_to_control_loop
 before = os.nice(0)
 yield_cpu_to_control_loop({n})
 seen = []

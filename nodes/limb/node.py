@@ -40,7 +40,8 @@ from musclenet.protocol.messages import (
     ReflexParams,
     SensorFrame,
 )
-from musclenet.protocol.runtime.node import NodeRuntime, Received
+from musclenet.protocol.runtime.inbox import Received
+from musclenet.protocol.runtime.node import NodeRuntime
 from musclenet.protocol.session import add_network_arguments, network_options
 
 PLANT_LOSS_POLICIES = ("wait", "exit")

@@ -37,8 +37,9 @@ from musclenet.protocol.messages import (
     PlantInfo,
     SensorFrame,
 )
+from musclenet.protocol.runtime.inbox import ChannelInbox, Inbox, Received
 from musclenet.protocol.runtime.loop_monitor import LoopMonitor
-from musclenet.protocol.runtime.node import ChannelInbox, Inbox, NodeRuntime, Received
+from musclenet.protocol.runtime.node import NodeRuntime
 from musclenet.protocol.session import add_network_arguments, network_options
 
 CLOCKS = ("realtime", "lockstep")

@@ -43,7 +43,7 @@ from musclenet.nodes.record.stream_stats import StreamStats
 from musclenet.protocol import codec, keys
 from musclenet.protocol.errors import ProtocolError
 from musclenet.protocol.messages import NodeInfo, NodeStatus, PlantInfo, ReflexParams
-from musclenet.protocol.runtime.node import add_observer_priority_argument, yield_cpu_to_control_loop
+from musclenet.protocol.runtime.priority import add_observer_priority_argument, yield_cpu_to_control_loop
 from musclenet.protocol.runtime.stop_signals import on_stop_signal
 from musclenet.protocol.session import add_network_arguments, network_options, open_session
 

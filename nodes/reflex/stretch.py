@@ -1,7 +1,7 @@
 """The stretch-reflex core: a pure function of (state, sensor frame, settings).
 
 No Zenoh, no clock, no Rerun: time is the frame's sim time ``t``, so the same frames give
-the same outputs, bit for bit. The limb process (``nodes/limb.py``) wraps it.
+the same outputs, bit for bit. The limb process (``nodes/limb/node.py``) wraps it.
 
 Behaviour (Kawaharazuka et al., Sec. III-A), per muscle i, at tick k:
 

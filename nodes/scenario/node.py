@@ -22,11 +22,8 @@ from musclenet.protocol import keys
 from musclenet.protocol.codec import decode, decode_as
 from musclenet.protocol.errors import ProtocolError
 from musclenet.protocol.messages import NodeInfo, PlantInfo, ReflexParams, SensorFrame
-from musclenet.protocol.runtime.node import (
-    NodeRuntime,
-    add_observer_priority_argument,
-    yield_cpu_to_control_loop,
-)
+from musclenet.protocol.runtime.node import NodeRuntime
+from musclenet.protocol.runtime.priority import add_observer_priority_argument, yield_cpu_to_control_loop
 from musclenet.protocol.session import add_network_arguments, network_options
 
 OBSERVED = (keys.SENSORS, keys.COMMAND, keys.BASE, keys.REFLEX, keys.EVENTS)
