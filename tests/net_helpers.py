@@ -11,7 +11,6 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -28,16 +27,11 @@ from zenoh.handlers import FifoChannel
 from musclenet.protocol import keys
 from musclenet.protocol.codec import decode, encode
 from musclenet.protocol.messages import SCHEMA_VERSION, Message, NodeEvent, NodeInfo, PlantInfo
+from musclenet.protocol.runtime.children import free_port
 from musclenet.protocol.session import NetworkOptions, open_session
 
 ROOT, ROBOT = keys.DEFAULT_ROOT, keys.DEFAULT_ROBOT
 PY = sys.executable
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def key(segment: str, stream: str) -> str:

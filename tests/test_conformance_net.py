@@ -14,8 +14,9 @@ import numpy as np
 
 from musclenet.nodes.scenario.trace import Trace
 from musclenet.plant.conformance.checks import format_table
-from musclenet.plant.conformance.network import PlantRun, ProbeConfig, check_plant_process, free_port
+from musclenet.plant.conformance.network import PlantRun, ProbeConfig, check_plant_process
 from musclenet.protocol.messages import SensorFrame
+from musclenet.protocol.runtime.children import free_port
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "deploy" / "examples"
 SLACK = ProbeConfig(wait_s=30.0, window_s=0.5, watchdog_s=0.3, margin_s=0.5, rate_tolerance=0.25)

@@ -16,7 +16,7 @@ import time
 import pytest
 from fault_helpers import Cluster
 
-from musclenet.nodes.launch.supervisor import free_port
+from musclenet.protocol.runtime.children import free_port
 from musclenet.protocol.session import NetworkOptions
 
 LEASE_MS = "1000"

@@ -15,7 +15,7 @@ from fault_helpers import PY, Cluster, Node
 from launch_helpers import kill_all, wait_gone
 
 from musclenet.nodes.lab.bench.net import cpu_seconds
-from musclenet.nodes.launch.supervisor import free_port
+from musclenet.protocol.runtime.children import free_port
 from musclenet.protocol.session import NetworkOptions
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from fault_helpers import Cluster
 
-from musclenet.nodes.launch.supervisor import free_port
+from musclenet.protocol.runtime.children import free_port
 from musclenet.protocol.session import NetworkOptions
 
 

@@ -14,7 +14,7 @@ import time
 
 from fault_helpers import Cluster
 
-from musclenet.nodes.launch.supervisor import free_port
+from musclenet.protocol.runtime.children import free_port
 from musclenet.protocol.session import NetworkOptions
 
 

@@ -7,8 +7,9 @@ from pathlib import Path
 import pytest
 from launch_helpers import PY, write_launch
 
-from musclenet.nodes.launch.config import LaunchConfig, LaunchConfigError, ProcessConfig
-from musclenet.nodes.launch.supervisor import NetworkConfig, Supervisor, network_flags
+from musclenet.nodes.launch.argv import network_flags
+from musclenet.nodes.launch.config import LaunchConfig, LaunchConfigError, NetworkConfig, ProcessConfig
+from musclenet.nodes.launch.supervisor import Supervisor
 
 GOOD = '''
 [launch]

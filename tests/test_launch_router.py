@@ -10,7 +10,7 @@ import time
 import zenoh
 from launch_helpers import PY, kill_all, wait_gone
 
-from musclenet.nodes.launch.supervisor import free_port
+from musclenet.protocol.runtime.children import free_port
 
 
 def client_config(endpoint: str) -> zenoh.Config:

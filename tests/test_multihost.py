@@ -24,7 +24,7 @@ import pytest
 from fault_helpers import PY, REPO, Node
 from launch_helpers import wait_gone
 
-from musclenet.nodes.launch.supervisor import free_port
+from musclenet.protocol.runtime.children import free_port
 
 SCENARIO = """
 [scenario]

@@ -5,7 +5,6 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -20,17 +19,12 @@ from zenoh.handlers import FifoChannel
 
 from musclenet.protocol import codec
 from musclenet.protocol.messages import NodeStatus
+from musclenet.protocol.runtime.children import free_port
 from musclenet.protocol.session import NetworkOptions, open_session
 
 ROOT, ROBOT = "musclenet", "musashi"
 N_TICKS = 300
 LIMBS = ("left_arm", "right_arm")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def rerun_binary() -> str:

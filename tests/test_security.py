@@ -24,7 +24,7 @@ import pytest
 import zenoh
 from fault_helpers import REPO, Cluster
 
-from musclenet.nodes.launch.supervisor import free_port
+from musclenet.protocol.runtime.children import free_port
 from musclenet.protocol.session import NetworkOptions, open_session
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")

@@ -12,7 +12,6 @@ import contextlib
 import os
 import shlex
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -22,129 +21,23 @@ from dataclasses import dataclass
 from types import FrameType
 from typing import IO, TextIO
 
+from musclenet.nodes.launch.argv import build_argv
 from musclenet.nodes.launch.config import (
-    LAUNCHER_LABEL,
     LaunchConfig,
-    NetworkConfig,
     ProcessConfig,
-    python_executable,
 )
+from musclenet.nodes.launch.output import Output
 from musclenet.nodes.launch.progress import ProgressWatch
+from musclenet.protocol.runtime.children import describe_returncode, free_port, port_open
 
 _TICK = 0.01  # seconds between polls of the children
 _MAX_BACKOFF = 5.0
 _SIGNAL_DEBOUNCE = 1.0  # seconds; a repeated signal within this is the same Ctrl-C
-_COLORS = ("36", "33", "32", "35", "34", "91", "92", "93", "94", "95", "96")
-
-
-def describe_returncode(rc: int) -> str:
-    """``exited with code 3`` / ``was killed by SIGKILL`` for a Popen return code."""
-    if rc >= 0:
-        return f"exited with code {rc}"
-    try:
-        return f"was killed by {signal.Signals(-rc).name}"
-    except ValueError:
-        return f"was killed by signal {-rc}"
 
 
 def _clean_stop(rc: int) -> bool:
     """Whether a child asked to stop (SIGINT) ended as a well-behaved node should."""
     return rc in (0, 130, -signal.SIGINT)
-
-
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port that was free on ``host`` a moment ago (bind to port 0, then release it)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
-
-
-def _port_open(host: str, port: int) -> bool:
-    try:
-        with socket.create_connection((host, port), timeout=0.05):
-            return True
-    except OSError:
-        return False
-
-
-def network_flags(proc: ProcessConfig, net: NetworkConfig, hub: str | None) -> list[str]:
-    """The --mode/--listen/--connect/... flags the launcher gives a musclenet process.
-
-    ``hub`` is the hub endpoint (``tcp/127.0.0.1:7447``) or None when no process is the hub.
-    """
-    if not proc.network:
-        return []
-    if proc.mode is not None:
-        mode = proc.mode
-    elif proc.command == "router" or (net.mode == "client" and proc.hub):
-        mode = "router"
-    else:
-        mode = net.mode
-    flags = ["--mode", mode]
-    if hub is not None:
-        if proc.hub:
-            flags += ["--listen", hub]
-        else:
-            if mode != "client":  # peers/routers listen too, so gossip forms direct links
-                flags += ["--listen", f"tcp/{net.host}:0"]
-            flags += ["--connect", hub]
-    if net.zenoh_config is not None:
-        flags += ["--zenoh-config", str(net.zenoh_config)]
-    if net.root is not None:
-        flags += ["--root", net.root]
-    if net.robot is not None:
-        flags += ["--robot", net.robot]
-    return flags
-
-
-def build_argv(proc: ProcessConfig, net: NetworkConfig, hub: str | None,
-               hub_port: int) -> list[str]:
-    """The full command line of a process, with ``{python}``, ``{hub}``, ``{hub_port}`` and
-    ``{name}`` replaced in ``argv`` and ``args``."""
-    subs = {"{python}": python_executable(), "{hub}": hub or "", "{hub_port}": str(hub_port),
-            "{name}": proc.name}
-
-    def sub(arg: str) -> str:
-        for token, value in subs.items():
-            arg = arg.replace(token, value)
-        return arg
-
-    if proc.command is not None:
-        head = [python_executable(), "-m", "musclenet.nodes.cli", proc.command]
-    else:
-        head = [sub(a) for a in proc.argv]
-    return head + network_flags(proc, net, hub) + [sub(a) for a in proc.args]
-
-
-class Output:
-    """Writes prefixed, aligned lines (``plant     | ...``) from many threads to one stream."""
-
-    def __init__(self, stream: TextIO, names: list[str], color: bool | None = None) -> None:
-        self.stream = stream
-        self.width = max(len(n) for n in [*names, LAUNCHER_LABEL])
-        if color is None:
-            color = (hasattr(stream, "isatty") and stream.isatty()
-                     and "NO_COLOR" not in os.environ)
-        self.colors = ({n: _COLORS[i % len(_COLORS)] for i, n in enumerate(names)}
-                       if color else {})
-        self.lock = threading.Lock()
-
-    def line(self, name: str, text: str) -> None:
-        """Write one line of ``name``'s output (or of the launcher's when name is 'launch')."""
-        label = f"{name:<{self.width}} |"
-        code = self.colors.get(name, "1" if self.colors else None)
-        if code:
-            label = f"\x1b[{code}m{label}\x1b[0m"
-        with self.lock:
-            try:
-                self.stream.write(f"{label} {text}\n")
-                self.stream.flush()
-            except (OSError, ValueError):
-                pass  # a closed stdout (e.g. a pipe whose reader left) must not stop the launch
-
-    def say(self, text: str) -> None:
-        """A line of the launcher's own."""
-        self.line(LAUNCHER_LABEL, text)
 
 
 @dataclass
@@ -348,7 +241,7 @@ class Supervisor:
     def _is_ready(self, child: _Child) -> bool:
         if child.proc.wait_ready is not None:
             return child.ready.is_set()
-        return _port_open(self.config.network.host, self.port)
+        return port_open(self.config.network.host, self.port)
 
     # -- starting and ending --------------------------------------------------------------------
 

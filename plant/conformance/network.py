@@ -22,10 +22,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import signal
-import socket
 import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -41,6 +38,7 @@ from musclenet.protocol import keys
 from musclenet.protocol.codec import decode_as, encode
 from musclenet.protocol.errors import ProtocolError
 from musclenet.protocol.messages import LimbInfo, MuscleCommand, NodeEvent, NodeInfo, PlantInfo, SensorFrame
+from musclenet.protocol.runtime.children import free_port, node_argv, stop_child
 from musclenet.protocol.runtime.node import MSGPACK, NodeRuntime
 from musclenet.protocol.session import NetworkOptions, add_network_arguments, network_options
 
@@ -519,13 +517,6 @@ def run_checks(opts: NetworkOptions, cfg: ProbeConfig | None = None) -> list[Che
 
 
 # ---- pytest form: a plant process with a given driver ---------------------------------------
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @dataclass(frozen=True)
 class PlantRun:
     """How ``check_plant_process`` starts the plant."""
@@ -549,9 +540,9 @@ def check_plant_process(run: PlantRun, cfg: ProbeConfig | None = None,
     """
     cfg = cfg or ProbeConfig(wait_s=30.0)
     port = free_port()
-    argv = [sys.executable, "-m", "musclenet.nodes.cli", "plant", "--driver", run.driver,
-            "--clock", run.clock, "--watchdog", str(cfg.watchdog_s), "--mode", "peer",
-            "--listen", f"tcp/127.0.0.1:{port}", "--robot", run.robot]
+    argv = node_argv("plant", "--driver", run.driver, "--clock", run.clock, "--watchdog",
+                     str(cfg.watchdog_s), "--mode", "peer", "--listen", f"tcp/127.0.0.1:{port}",
+                     "--robot", run.robot)
     for k, v in run.options.items():
         argv += ["--set", f"{k}={v}"]
     argv += list(run.extra_args)
@@ -563,7 +554,7 @@ def check_plant_process(run: PlantRun, cfg: ProbeConfig | None = None,
             opts = NetworkOptions(connect=(f"tcp/127.0.0.1:{port}",), robot=run.robot)
             results = run_checks(opts, cfg)
         finally:
-            code = _stop(proc, stop_timeout)
+            code = stop_child(proc, stop_timeout)
         log.seek(0)
         tail = log.read()[-3000:]
     ok = code == 0
@@ -571,20 +562,6 @@ def check_plant_process(run: PlantRun, cfg: ProbeConfig | None = None,
     if ok and any(r.status == "FAIL" for r in results):
         detail += f"; plant output:\n{tail}"
     return [*results, CheckResult("plant_process", "PASS" if ok else "FAIL", detail)]
-
-
-def _stop(proc: subprocess.Popen[str], timeout: float) -> int:
-    """SIGINT, wait, then SIGKILL the process (by its pid); return its exit code."""
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(proc.pid, signal.SIGINT)
-        try:
-            return proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(proc.pid, signal.SIGKILL)
-            return proc.wait(5.0)
-    return int(proc.returncode)
 
 
 # ---- the command -----------------------------------------------------------------------------

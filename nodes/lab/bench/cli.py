@@ -39,10 +39,10 @@ import numpy as np
 
 from musclenet.nodes.lab.bench.net import NetSpec, run_network
 from musclenet.nodes.lab.bench.rtt import ping
-from musclenet.nodes.launch.supervisor import free_port
 from musclenet.plant.drivers.synthetic import limb_names
 from musclenet.protocol.codec import encode
 from musclenet.protocol.messages import SensorFrame
+from musclenet.protocol.runtime.children import free_port
 from musclenet.protocol.session import NetworkOptions
 
 PCTS = (("p50", 50.0), ("p99", 99.0), ("p999", 99.9))

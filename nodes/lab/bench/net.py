@@ -11,7 +11,6 @@ import ast
 import json
 import os
 import re
-import signal
 import subprocess
 import sys
 import threading
@@ -19,7 +18,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from musclenet.nodes.launch.supervisor import free_port
+from musclenet.protocol.runtime.children import free_port, stop_children
 
 _CLK = os.sysconf("SC_CLK_TCK")
 _SUMMARY = re.compile(r"^\[(plant|limb/[\w-]+)\] summary (.*)$")
@@ -78,16 +77,7 @@ def _spawn(name: str, argv: list[str], wait_for: str = "") -> Proc:
 
 
 def _stop(procs: list[Proc], timeout: float = 20.0) -> None:
-    for p in procs:
-        if p.popen.poll() is None:
-            p.popen.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + timeout
-    for p in procs:
-        try:
-            p.popen.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            p.popen.kill()
-            p.popen.wait()
+    stop_children([p.popen for p in procs], timeout)
 
 
 def _summary(p: Proc) -> dict:

@@ -23,10 +23,10 @@ import time
 from pathlib import Path
 
 from musclenet.nodes.lab.bench.net import _spawn, _summary, cpu_seconds
-from musclenet.nodes.launch.supervisor import free_port
 from musclenet.protocol import keys
 from musclenet.protocol.codec import encode
 from musclenet.protocol.messages import DisturbanceRequest
+from musclenet.protocol.runtime.children import free_port
 from musclenet.protocol.session import NetworkOptions, open_session
 
 LIMBS = ("left_arm", "right_arm")
