@@ -10,7 +10,8 @@ import pytest
 
 from musclenet.nodes.lab.experiment.defs import Condition, Experiment
 from musclenet.nodes.lab.tune import cli as tune
-from musclenet.nodes.lab.tune.cli import Constraint, Target, TuneConfig, Tuner
+from musclenet.nodes.lab.tune.space import Constraint, Target
+from musclenet.nodes.lab.tune.tuner import TuneConfig, Tuner
 from musclenet.nodes.limb import node as limb
 
 

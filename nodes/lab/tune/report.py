@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from musclenet.nodes.lab.tune.cli import TuneConfig
+    from musclenet.nodes.lab.tune.tuner import TuneConfig
 
 _TRADEOFF_WORDS = ("tension", "drift", "t_conv", "cocontraction", "elbow_pitch")
 
