@@ -216,9 +216,8 @@ class Limb:
             self.base = frame.ref_length.copy()  # latch: "the constant muscle length is kept"
         result = arcs.step(self.state, frame, self.settings)
         self.state = result.state
-        ref = self.base + result.offsets
         assert self.info is not None
-        np.clip(ref, self.info.length_min, self.info.length_max, out=ref)
+        ref = arcs.reference(self.base, result.offsets, self.info.length_min, self.info.length_max)
         cmd = MuscleCommand(limb=self.name, seq=frame.seq, t=frame.t, stamp_ns=time.time_ns(),
                             ref_length=ref, frame_stamp_ns=frame.stamp_ns, base_seq=self.base_seq,
                             n_active=result.n_active)

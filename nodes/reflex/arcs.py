@@ -271,5 +271,7 @@ def step(state: ArcState, frame: SensorFrame, settings: ArcSettings) -> ArcResul
 
 def reference(base: FloatArray, offsets: FloatArray, length_min: Sequence[float],
               length_max: Sequence[float]) -> FloatArray:
-    """The command: base + summed offsets, clipped to the limb's length range."""
-    return np.clip(base + offsets, length_min, length_max)
+    """The command: base + summed offsets, clipped to the limb's length range (a new array)."""
+    ref = base + offsets
+    np.clip(ref, length_min, length_max, out=ref)
+    return ref

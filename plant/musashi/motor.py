@@ -64,10 +64,6 @@ class MotorBank:
         np.clip(w, self.w_min, self.w_max, out=self.w)
         self.v[:] = 0.0
 
-    def target_tension(self, l_ref: FloatArray) -> FloatArray:
-        """T_target (N) for the current wire lengths and references (allocates; not hot)."""
-        return self.p.t_const + self.p.k_stiff * np.maximum(0.0, self.w - l_ref)
-
     def yield_to(self, tendon_length: FloatArray, dn_max: float) -> None:
         """Back-drive: the wire pays out so the elastic element never exceeds f_max."""
         np.subtract(tendon_length, dn_max, out=self._tmp)
