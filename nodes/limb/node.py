@@ -19,6 +19,7 @@ base reference + reflex offsets, plus a ``ReflexEvent`` per muscle an arc starts
 from __future__ import annotations
 
 import argparse
+import json
 import time
 import tomllib
 from dataclasses import asdict, dataclass, field, replace
@@ -309,7 +310,9 @@ class Limb:
         return 0
 
     def summary(self) -> dict:
+        """The counters as a JSON-ready dict (muscle numbers as string keys)."""
         c = asdict(self.counters)
+        c["per_muscle"] = {str(k): v for k, v in sorted(c["per_muscle"].items())}
         c["dropped"] = {k: v for k, v in self.rt.counters.items() if k.startswith("dropped_")}
         return c
 
@@ -387,5 +390,5 @@ def run(args: argparse.Namespace) -> int:
         limb = Limb(rt, cfg)
         code = limb.run()
         rt.maybe_status(force=True)
-        print(f"[limb/{args.limb}] summary {limb.summary()}", flush=True)
+        print(f"[limb/{args.limb}] summary {json.dumps(limb.summary(), sort_keys=True)}", flush=True)
         return code

@@ -7,7 +7,6 @@ plant is the hub (it listens), the others connect to it as peers, as in deploy/l
 """
 from __future__ import annotations
 
-import ast
 import json
 import os
 import re
@@ -85,7 +84,7 @@ def _summary(p: Proc) -> dict:
         m = _SUMMARY.match(line)
         if m:
             text = m.group(2)
-            return json.loads(text) if text.startswith("{\"") else ast.literal_eval(text)
+            return json.loads(text)
     return {}
 
 
