@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from musclenet.protocol.messages import LimbInfo, MuscleCommand, all_finite
+from musclenet.protocol.messages import LimbInfo, MuscleCommand
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -33,15 +33,18 @@ class CommandGate:
         self._max_step = self.limb.max_length_rate * self.control_dt
 
     def check(self, cmd: MuscleCommand) -> FloatArray:
-        """Return the validated reference of ``cmd`` or raise ``CommandRejected``."""
+        """Return the validated reference of ``cmd`` or raise ``CommandRejected``.
+
+        What the message itself guarantees (a 1-D float array of finite values: every
+        ``MuscleCommand`` is checked when it is built, decoded or not) is not checked again;
+        this checks what only the plant knows: the limb, its muscle count and length range.
+        """
         if cmd.limb != self.limb.name:
             raise CommandRejected(f"command for limb {cmd.limb!r} on {self.limb.name!r}'s key")
         ref = cmd.ref_length
         if ref.shape != self._lo.shape:
             raise CommandRejected(f"ref_length has {ref.size} elements, {self.limb.name} has "
                                   f"{self._lo.size} muscles")
-        if not all_finite(ref):  # the codec refuses these too; drivers may call directly
-            raise CommandRejected("ref_length has non-finite values")
         bad = np.flatnonzero((ref < self._lo) | (ref > self._hi))
         if bad.size:
             i = int(bad[0])
