@@ -49,9 +49,6 @@ EXIT_CONTROLLER_FAILED = 3
 OVERRUN_PERIODS = 10
 #: the loop not ticking for this long is a stall, reported from the loop monitor's thread
 STALL_S = 1.0
-#: ticks whose publish times the realtime watchdog remembers (a limb silent for longer than
-#: this many ticks is silent for at least that long, which is far beyond any watchdog)
-_PUBLISHED_RING = 4096
 
 
 @dataclass
@@ -77,11 +74,13 @@ class LimbChannel:
     gate: CommandGate
     sensors_key: str
     target: np.ndarray  # newest valid reference (before slew limiting)
-    last_cmd_wall: float = 0.0
     got_command: bool = False
     held: bool = False
     base_seq: int = -1
     last_seq: int = -1  # seq of the newest command taken
+    #: realtime watchdog: wall time of the first frame published after the newest command
+    #: (None: none yet), from which the limb's silence counts
+    silent_since: float | None = None
 
 
 class TickTimes:
@@ -148,10 +147,6 @@ class Plant:
         self._limb_index: dict[str, int] = {}
         self.loop_wall_s = 0.0
         self.loop_cpu_s = 0.0
-        #: wall time each realtime tick's frames went out (ring by seq): a limb's silence is
-        #: counted from the first frame it left unanswered, so the plant's own late ticks
-        #: (load, a stall) do not count against a limb that had nothing to answer
-        self._published_wall = np.zeros(_PUBLISHED_RING)
         self._last_overrun_report = -1e9
         self.monitor: LoopMonitor | None = None
 
@@ -265,7 +260,7 @@ class Plant:
             return None
         ch.last_seq = cmd.seq
         ch.target = ref
-        ch.last_cmd_wall = time.monotonic()
+        ch.silent_since = None
         ch.got_command = True
         if ch.held:
             ch.held = False
@@ -358,24 +353,20 @@ class Plant:
         if self.monitor is not None:
             self.monitor.beat()
 
-    def _silent_s(self, ch: LimbChannel, seq: int, now: float) -> float:
-        """Realtime: wall time since the first frame ``ch`` has not answered went out."""
-        first_unanswered = max(ch.last_seq + 1, seq - _PUBLISHED_RING + 1)
-        if first_unanswered > seq:
-            return 0.0
-        return now - float(self._published_wall[first_unanswered % _PUBLISHED_RING])
-
     def _watchdog(self, seq: int, t: float) -> None:
         # on the plant's clock: sim time in lockstep (a tick whose answers took long in wall
-        # time must not change the run); in realtime the wall time since the first frame the
-        # limb left unanswered was sent (not since its last command: a plant that was itself
-        # late gave the limb nothing to answer)
+        # time must not change the run); in realtime the wall time since the first frame
+        # published after the limb's newest command: a plant that was itself late (load, a
+        # stall) gave the limb nothing to answer meanwhile, and that is not the limb's silence
         lockstep = self.cfg.clock == "lockstep"
         now = time.monotonic()
         for ch in self.limbs.values():
             if not ch.got_command or ch.held:
                 continue
-            silent = (seq - ch.last_seq) * self.dt if lockstep else self._silent_s(ch, seq, now)
+            if lockstep:
+                silent = (seq - ch.last_seq) * self.dt
+            else:
+                silent = 0.0 if ch.silent_since is None else now - ch.silent_since
             if silent > self.cfg.watchdog_s:
                 self._hold(ch, "watchdog_hold", seq, t)
                 if not lockstep:  # lockstep decides by its deadlines
@@ -408,7 +399,10 @@ class Plant:
                                 length=s.length, joint_angle=s.joint_angle,
                                 ref_length=ch.gate.applied, base_seq=ch.base_seq)
             self.rt.publish(ch.sensors_key, frame, realtime=True)
-        self._published_wall[seq % _PUBLISHED_RING] = time.monotonic()
+        published = time.monotonic()
+        for ch in self.limbs.values():
+            if ch.silent_since is None:
+                ch.silent_since = published
 
     # -- main loop --------------------------------------------------------------------------
     def run(self) -> int:

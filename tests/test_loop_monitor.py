@@ -90,13 +90,30 @@ def test_the_thread_reports_a_real_stall() -> None:
     assert log.kinds()[:2] == ["loop_stalled", "loop_resumed"]
 
 
-def _plant(*sets: str, clock: str = "realtime") -> Proc:
-    port = free_port()
+def _plant(*sets: str, clock: str = "realtime", port: int = 0, extra: tuple[str, ...] = ()) -> Proc:
+    port = port or free_port()
     argv = [PY, "-m", "musclenet.nodes.cli", "plant", "--driver", "stall_driver:StallDriver",
-            "--clock", clock, "--listen", f"tcp/127.0.0.1:{port}",
+            "--clock", clock, "--listen", f"tcp/127.0.0.1:{port}", *extra,
             *[a for s in sets for a in ("--set", s)]]
     env = {"PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
     return Proc("plant", argv, env=env)
+
+
+def test_the_plants_own_stall_does_not_hold_a_healthy_limb() -> None:
+    """The watchdog counts a limb's silence from the first frame after its last command."""
+    port = free_port()
+    plant = _plant("stall_at=1.0", "stall_s=0.6", port=port, extra=("--wait-for", "left_arm",
+                                                                   "--watchdog", "0.2"))
+    limb = Proc("limb", [PY, "-m", "musclenet.nodes.cli", "limb", "--limb", "left_arm", "--listen",
+                         "tcp/127.0.0.1:0", "--connect", f"tcp/127.0.0.1:{port}"])
+    try:
+        plant.wait_line("[plant] running", 30)
+        plant.wait_line("tick_overrun: tick 500 took", 15)  # the 0.6 s stall, 3x the watchdog
+        time.sleep(0.3)  # the watchdog had its chance to fire on the ticks after it
+        assert "watchdog_hold" not in plant.output, plant.output
+    finally:
+        limb.stop()
+        plant.stop()
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="signals and process groups as on Linux")
