@@ -4,9 +4,13 @@ The node waits for the plant (and for the limbs and posture node the scenario ad
 sends every timed request at once — disturbances to the plant, targets to the posture node,
 parameter changes to the limbs, each stamped with its sim time — then declares its
 liveliness token (a plant started with ``--wait-for scenario`` begins ticking only then).
-While the run goes on it traces every sensor frame, command, base, reflex and node event.
+While the run goes on it traces every sensor frame, command, base, reflex and node event
+that passes ``StreamFilter`` (key and body agree, a declared limb, the tick's time, the
+stream's order: a forged or replayed copy is counted as ``dropped_observed`` and left out).
 When the sim reaches the scenario's duration, or the plant goes away, it writes
-``trace.npz``, ``events.json`` and ``summary.json`` into ``--out`` and exits 0.
+``trace.npz``, ``events.json`` and ``summary.json`` into ``--out`` and exits 0. The run's end
+never waits on a value one message can forge: besides those two, ``--max-wall`` (default
+derived from the duration) ends it with exit code 4 and the trace so far.
 """
 from __future__ import annotations
 
@@ -17,6 +21,7 @@ from pathlib import Path
 
 from musclenet.nodes.runtime import NodeRuntime, add_observer_priority_argument, yield_cpu_to_control_loop
 from musclenet.nodes.scenario_file import Scenario, ScenarioError
+from musclenet.nodes.stream_filter import StreamFilter
 from musclenet.nodes.summary import format_summary, summarize
 from musclenet.nodes.trace import Trace
 from musclenet.protocol import keys
@@ -26,6 +31,18 @@ from musclenet.protocol.messages import NodeInfo, PlantInfo, ReflexParams, Senso
 from musclenet.protocol.session import add_network_arguments, network_options
 
 OBSERVED = (keys.SENSORS, keys.COMMAND, keys.BASE, keys.REFLEX, keys.EVENTS)
+#: exit code of a scenario that hit its wall-clock bound before the sim reached its duration
+EXIT_WALL_LIMIT = 4
+
+
+def default_max_wall(duration: float) -> float:
+    """Wall seconds a run of ``duration`` sim seconds may take: 30 s + 20 × the duration.
+
+    Lockstep runs at about real time or faster on the project's 2-core machine; 20× leaves
+    room for a loaded machine and for deadline misses (a frozen controller costs
+    ``--deadline`` per tick until ``--miss-limit``). 0 (run until the plant stops): no bound.
+    """
+    return 30.0 + 20.0 * duration if duration > 0 else float("inf")
 
 
 def _wait_query(rt: NodeRuntime, key: str, what: str, timeout: float) -> bytes | None:
@@ -41,7 +58,8 @@ def _wait_query(rt: NodeRuntime, key: str, what: str, timeout: float) -> bytes |
     return None
 
 
-def play(rt: NodeRuntime, scenario: Scenario, out: Path, wait_timeout: float) -> int:
+def play(rt: NodeRuntime, scenario: Scenario, out: Path, wait_timeout: float,
+         max_wall: float | None = None) -> int:
     """The whole node: returns the exit code."""
     root, robot = rt.opts.root, rt.opts.robot
     inboxes = [rt.inbox(f"{root}/{robot}/*/{stream}") for stream in OBSERVED]
@@ -73,6 +91,7 @@ def play(rt: NodeRuntime, scenario: Scenario, out: Path, wait_timeout: float) ->
           flush=True)
     rt.announce()
     trace = Trace()
+    checks = StreamFilter(plant)
     t_last = {lb.name: -1.0 for lb in plant.limbs}
 
     def take_all() -> bool:
@@ -85,15 +104,28 @@ def play(rt: NodeRuntime, scenario: Scenario, out: Path, wait_timeout: float) ->
                 except ProtocolError as exc:
                     rt.bad_input("observed", rx.key, exc)
                     continue
-                trace.add(msg)
-                if isinstance(msg, SensorFrame):
-                    t_last[msg.limb] = max(t_last.get(msg.limb, -1.0), msg.t)
+                why = checks.check(rx.key, msg, time.monotonic())
+                if why is not None:
+                    rt.bad_input("observed", rx.key, why)
+                    continue
+                trace.add(msg, rx.key)
+                if isinstance(msg, SensorFrame):  # a declared limb's, in order: see StreamFilter
+                    t_last[msg.limb] = max(t_last[msg.limb], msg.t)
         return got
 
     t_end = scenario.duration - 0.5 / plant.control_hz if scenario.duration > 0 else float("inf")
+    limit = default_max_wall(scenario.duration) if max_wall is None else max_wall
+    wall_end = time.monotonic() + (limit if limit > 0 else float("inf"))
+    code = 0
     while not rt.stop:
         got = take_all()
         if min(t_last.values()) >= t_end:
+            break
+        if time.monotonic() >= wall_end:
+            rt.event("wall_limit", f"the sim reached t={min(t_last.values()):.3f} s of "
+                     f"{scenario.duration:g} s in the {limit:g} s wall-clock bound (--max-wall); "
+                     "stopping with the trace so far", "error")
+            code = EXIT_WALL_LIMIT
             break
         if any(rx.payload == b"DELETE" for rx in plant_tokens.drain()):
             print("[scenario] the plant went away", flush=True)
@@ -111,7 +143,9 @@ def play(rt: NodeRuntime, scenario: Scenario, out: Path, wait_timeout: float) ->
     (out / "summary.json").write_text(json.dumps({"scenario": scenario.name, "limbs": summary}, indent=1))
     c_prime = next(iter(base_params.values())).c_prime if base_params else 15.0
     print(format_summary(summary, c_prime), flush=True)
-    return 0
+    if trace.capped:
+        print(f"[scenario] trace: {trace.capped} event(s) beyond the per-key cap not kept", flush=True)
+    return code
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -121,6 +155,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="directory for trace.npz, events.json, summary.json")
     parser.add_argument("--wait-timeout", type=float, default=60.0,
                         help="seconds to wait for the plant, limbs and posture node (default 60)")
+    parser.add_argument("--max-wall", type=float, default=None, metavar="S",
+                        help="end the run after S wall seconds even if the sim has not reached the "
+                             "duration (exit code 4; default 30 + 20 × duration; 0: no bound)")
     add_network_arguments(parser)
 
 
@@ -134,4 +171,4 @@ def run(args: argparse.Namespace) -> int:
     with NodeRuntime(network_options(args), "scenario", "scenario",
                      info=lambda: NodeInfo(kind="scenario", name="scenario")) as rt:
         rt.stop.install()
-        return play(rt, scenario, args.out, args.wait_timeout)
+        return play(rt, scenario, args.out, args.wait_timeout, args.max_wall)

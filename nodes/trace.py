@@ -3,6 +3,12 @@
 The scenario node feeds it every decoded sensor frame, command, base, reflex event and node
 event; ``save`` writes one ``.npz`` (arrays per limb) plus ``events.json``. This is not the
 Rerun recording (the recorder writes that); it is the numbers the experiments compute from.
+
+What one key can add is capped: the per-limb rows are only as many as the ticks of the run
+(the scenario adds only frames, commands, bases and reflexes of declared limbs, in order:
+``stream_filter.py``), and node events are kept up to ``MAX_EVENTS_PER_KEY`` per key for at
+most ``MAX_EVENT_KEYS`` keys; the rest is counted in ``capped``. A run of the demo has a few
+hundred events.
 """
 from __future__ import annotations
 
@@ -19,6 +25,11 @@ from musclenet.protocol.messages import (
     ReflexEvent,
     SensorFrame,
 )
+
+#: node events kept per key, and keys whose events are kept (what a flood of well-formed
+#: events on one key, or on many made-up keys, can add to the trace)
+MAX_EVENTS_PER_KEY = 10_000
+MAX_EVENT_KEYS = 64
 
 
 @dataclass
@@ -63,11 +74,24 @@ class Trace:
     limbs: dict[str, LimbTrace] = field(default_factory=dict)
     reflexes: list[dict] = field(default_factory=list)
     events: list[dict] = field(default_factory=list)
+    capped: int = 0  # events not kept (beyond the caps)
+    _events_per_key: dict[str, int] = field(default_factory=dict)
 
     def limb(self, name: str) -> LimbTrace:
         return self.limbs.setdefault(name, LimbTrace())
 
-    def add(self, msg: object) -> None:
+    def _keep_event(self, key: str) -> bool:
+        n = self._events_per_key.get(key)
+        if n is None and len(self._events_per_key) >= MAX_EVENT_KEYS:
+            n = MAX_EVENTS_PER_KEY
+        if n is not None and n >= MAX_EVENTS_PER_KEY:
+            self.capped += 1
+            return False
+        self._events_per_key[key] = (n or 0) + 1
+        return True
+
+    def add(self, msg: object, key: str = "") -> None:
+        """Add one message received on ``key`` (node events are capped per key)."""
         if isinstance(msg, SensorFrame):
             lt = self.limb(msg.limb)
             lt.seq.append(msg.seq)
@@ -87,7 +111,7 @@ class Trace:
         elif isinstance(msg, ReflexEvent):
             self.reflexes.append({"limb": msg.limb, "seq": msg.seq, "t": msg.t, "muscle": msg.muscle_number,
                                   "delta_f": msg.delta_f, "contraction": msg.contraction, "kind": msg.kind})
-        elif isinstance(msg, NodeEvent):
+        elif isinstance(msg, NodeEvent) and self._keep_event(key):
             self.events.append({"node": msg.node, "kind": msg.kind, "level": msg.level, "text": msg.text,
                                 "seq": msg.seq, "t": msg.t, "limb": msg.limb, "data": msg.data})
 

@@ -1,0 +1,120 @@
+"""What an observer (the scenario's trace, the recorder) takes from the per-limb streams.
+
+A message that decodes can still be one nobody sent: a bit-flipped copy, a replay, a frame
+whose body names another limb than its key. ``StreamFilter.check`` says why a decoded
+message must be dropped (``None``: take it):
+
+* its type is not the one its stream carries (``sensors`` carries ``SensorFrame``, ...);
+* its ``limb`` field is not its key's limb segment, or not a limb the plant declared
+  (a disturbance may name no limb);
+* per-tick messages (frames, commands, bases, reflex events): ``t`` is not tick ``seq``'s
+  time (``tick_time_agrees``), the seq is stale or an unconfirmed jump for its key
+  (``StreamOrder``), or a reflex event repeats one already taken or names a muscle number
+  that is not its index's.
+
+Pure (time is passed in): no Zenoh, no clock.
+"""
+from __future__ import annotations
+
+from musclenet.protocol import keys
+from musclenet.protocol.errors import KeyExprError
+from musclenet.protocol.messages import (
+    BaseReference,
+    DisturbanceRequest,
+    LimbInfo,
+    Message,
+    MuscleCommand,
+    NodeEvent,
+    NodeStatus,
+    PlantInfo,
+    PostureTarget,
+    ReflexEvent,
+    ReflexParams,
+    SensorFrame,
+)
+from musclenet.protocol.stream_order import StreamOrder, tick_time_agrees
+
+#: the message type each stream carries
+STREAM_TYPES: dict[str, type[Message]] = {
+    keys.SENSORS: SensorFrame, keys.COMMAND: MuscleCommand, keys.BASE: BaseReference,
+    keys.REFLEX: ReflexEvent, keys.EVENTS: NodeEvent, keys.STATUS: NodeStatus,
+    keys.TARGET: PostureTarget, keys.PARAMS_SET: ReflexParams, keys.PARAMS: ReflexParams,
+    keys.DISTURBANCE: DisturbanceRequest,
+}
+PER_TICK = (SensorFrame, MuscleCommand, BaseReference, ReflexEvent)
+
+
+class StreamFilter:
+    """Key/body agreement, declared limbs, tick times and seq order of observed messages."""
+
+    def __init__(self, plant: PlantInfo | None = None) -> None:
+        self.plant: PlantInfo | None = None
+        self.limbs: dict[str, LimbInfo] = {}
+        self.orders: dict[str, StreamOrder] = {}  # per key of a declared limb's per-tick stream
+        self._reflexes: dict[str, tuple[int, set[int]]] = {}  # key -> (seq, muscle indexes taken)
+        if plant is not None:
+            self.set_plant(plant)
+
+    def set_plant(self, plant: PlantInfo) -> None:
+        """Adopt the plant's description (its limbs and control rate); forgets every stream."""
+        self.plant = plant
+        self.limbs = {lb.name: lb for lb in plant.limbs}
+        self.reset()
+
+    def reset(self, segment: str | None = None) -> None:
+        """Forget the streams of ``segment`` (a limb whose process restarted), or all of them."""
+        for k in [k for k in self.orders if segment is None or k.split("/")[2] == segment]:
+            del self.orders[k]
+            self._reflexes.pop(k, None)
+
+    def check(self, key: str, msg: Message, now: float) -> str | None:
+        """Why ``msg``, received on ``key`` at ``now`` (monotonic s), must be dropped, or None."""
+        try:
+            parsed = keys.parse_key(key)
+        except KeyExprError as exc:
+            return str(exc)
+        expected = STREAM_TYPES.get(parsed.stream)
+        if expected is not None and not isinstance(msg, expected):
+            return f"a {msg.TYPE} on a {parsed.stream} key"
+        limb = getattr(msg, "limb", None)
+        if limb is None or isinstance(msg, NodeEvent):  # an event's limb is only a label
+            return None
+        if isinstance(msg, DisturbanceRequest):
+            return None if not limb or not self.limbs or limb in self.limbs else \
+                f"a disturbance for undeclared limb {limb!r}"
+        if limb != parsed.limb:
+            return f"body names limb {limb!r}, key {parsed.limb!r}"
+        if self.plant is None:
+            return None  # nothing to check seqs and limbs against yet
+        info = self.limbs.get(limb)
+        if info is None:
+            return f"limb {limb!r} is not one the plant declared"
+        if isinstance(msg, PER_TICK):
+            return self._check_tick(key, msg, info, now)
+        return None
+
+    def _check_tick(self, key: str, msg: Message, info: LimbInfo, now: float) -> str | None:
+        assert self.plant is not None
+        seq, t = msg.seq, msg.t  # type: ignore[attr-defined]
+        if not tick_time_agrees(seq, t, self.plant.control_hz):
+            return f"t {t!r} is not tick {seq}'s time"
+        reflex = isinstance(msg, ReflexEvent)
+        if reflex:
+            idx = msg.muscle_index  # type: ignore[attr-defined]
+            if not 0 <= idx < info.n_muscles or info.muscle_numbers[idx] != msg.muscle_number:  # type: ignore[attr-defined]
+                return f"muscle index {idx} does not go with number {msg.muscle_number}"  # type: ignore[attr-defined]
+        order = self.orders.get(key)
+        if order is None:
+            order = self.orders[key] = StreamOrder(repeats=reflex)
+        verdict = order.check(seq, now)
+        if not verdict.accepted:
+            return f"{verdict.value} seq {seq} (stream at {order.last})"
+        if reflex:
+            prev_seq, taken = self._reflexes.get(key, (-1, set()))
+            if prev_seq != seq:
+                taken = set()
+            if idx in taken:
+                return f"reflex event for muscle index {idx} at seq {seq} again"
+            taken.add(idx)
+            self._reflexes[key] = (seq, taken)
+        return None
