@@ -15,6 +15,10 @@ base reference + reflex offsets, plus a ``ReflexEvent`` per muscle an arc starts
   the plant applied when the limb first heard from it (the paper's "constant muscle length").
 * Parameters change at run time through ``params_set`` (taking effect at ``apply_seq``, or
   the next frame) and can be read with a get on ``params``; refused updates keep the old ones.
+* A frame or base is taken only if its body names this limb, its ``t`` is tick ``seq``'s time
+  and its seq comes next for its stream (``StreamOrder``: a far-ahead copy is an outlier,
+  counted in ``seq_outliers``, and cannot make the genuine stream stale). At most
+  ``MAX_PENDING`` parameter sets and ``MAX_QUEUED_BASES`` bases wait; more are refused.
 """
 from __future__ import annotations
 
@@ -42,8 +46,13 @@ from musclenet.protocol.messages import (
     SensorFrame,
 )
 from musclenet.protocol.session import add_network_arguments, network_options
+from musclenet.protocol.stream_order import Order, StreamOrder, tick_time_agrees
 
 PLANT_LOSS_POLICIES = ("wait", "exit")
+#: parameter sets waiting for their apply_seq, and bases waiting for a frame to name them,
+#: at most (what a flood of well-formed ones can make the limb hold)
+MAX_PENDING = 64
+MAX_QUEUED_BASES = 256
 
 
 @dataclass
@@ -83,6 +92,7 @@ class Limb:
         self.base: np.ndarray | None = None
         self.base_seq = -1
         self.queued: list[BaseReference] = []  # valid bases not in use yet (lockstep: too new)
+        self.frame_order, self.base_order = StreamOrder(), StreamOrder()
         self.counters = LimbCounters()
 
     # -- plant discovery --------------------------------------------------------------------
@@ -116,6 +126,26 @@ class Limb:
         self.state = arcs.ArcState.initial(info.n_muscles)
         self.base, self.base_seq = None, -1
         self.queued = []
+        self.frame_order, self.base_order = StreamOrder(), StreamOrder()  # a (new) plant's streams
+
+    def _in_order(self, order: StreamOrder, what: str, rx: Received, seq: int, t: float) -> bool:
+        """Check a frame's or base's tick time and seq order; count and report a refusal."""
+        assert self.plant is not None
+        if not tick_time_agrees(seq, t, self.plant.control_hz):
+            self.rt.bad_input(what, rx.key, f"t {t!r} is not tick {seq}'s time", seq=seq)
+            return False
+        verdict = order.check(seq, time.monotonic())
+        if verdict is Order.ADOPTED:
+            self.rt.event("seq_jump", f"{what} stream jumped to seq {seq} (confirmed)", "warn",
+                          seq=seq, limb=self.name)
+        elif verdict is Order.OUTLIER:
+            self.rt.counters["seq_outliers"] += 1
+            self.rt.bad_input(what, rx.key, f"seq {seq} is an outlier (stream at {order.last})", seq=seq)
+        elif verdict is Order.STALE:
+            if what == "sensors":
+                self.counters.stale += 1
+            self.rt.bad_input(what, rx.key, f"stale seq {seq} <= {order.last}", seq=seq)
+        return verdict.accepted
 
     def _compile(self, params: ReflexParams) -> arcs.ArcSettings:
         assert self.info is not None
@@ -148,9 +178,10 @@ class Limb:
         except ProtocolError as exc:
             self.rt.bad_input("base", rx.key, exc)
             return
-        newest = self.queued[-1].seq if self.queued else self.base_seq
-        if base.seq < newest:
-            self.rt.bad_input("base", rx.key, f"out of order (seq {base.seq} < {newest})")
+        if len(self.queued) >= MAX_QUEUED_BASES:
+            self.rt.bad_input("base", rx.key, f"{len(self.queued)} bases already wait for a frame")
+            return
+        if not self._in_order(self.base_order, "base", rx, base.seq, base.t):
             return
         self.queued.append(base)
         self.use_bases(upto)
@@ -167,6 +198,8 @@ class Limb:
             if params.limb != self.name:
                 raise ProtocolError(f"parameters for limb {params.limb!r}")
             self._compile(params)  # refuse now what would fail at apply time
+            if len(self.pending) >= MAX_PENDING:
+                raise ProtocolError(f"{len(self.pending)} parameter sets already wait")
         except (ProtocolError, ValueError) as exc:
             self.rt.counters["params_refused"] += 1
             self.rt.event("params_refused", f"{exc}; keeping the current parameters", "error",
@@ -200,12 +233,21 @@ class Limb:
         except ProtocolError as exc:
             self.rt.bad_input("sensors", rx.key, exc, seq=frame.seq)
             return None
-        if frame.seq <= self.state.seq:
-            self.counters.stale += 1
-            self.rt.bad_input("sensors", rx.key, f"stale seq {frame.seq} <= {self.state.seq}",
-                              seq=frame.seq)
+        if not self._in_order(self.frame_order, "sensors", rx, frame.seq, frame.t):
             return None
         return frame
+
+    def newest_frame(self, received: list[Received]) -> SensorFrame | None:
+        """Realtime: the newest valid frame of those that queued up; the others are skipped
+        (counted, not decoded; a forged newest one does not hide the genuine one before it)."""
+        for i in range(len(received) - 1, -1, -1):
+            frame = self.parse_frame(received[i])
+            if frame is not None:
+                if i:
+                    self.counters.skipped += i
+                    self.rt.counters["skipped_frames"] += i
+                return frame
+        return None
 
     # -- the tick ---------------------------------------------------------------------------
     def on_frame(self, frame: SensorFrame) -> MuscleCommand:
@@ -287,15 +329,12 @@ class Limb:
             if rx is None:
                 rt.maybe_status()
                 continue
-            if not self.lockstep:
-                newer = frames.drain()
-                if newer:
-                    self.counters.skipped += len(newer)
-                    rt.counters["skipped_frames"] += len(newer)
-                    rx = newer[-1]
+            if self.lockstep:
+                frame = self.parse_frame(rx)
+            else:
+                frame = self.newest_frame([rx, *frames.drain()])
                 for brx in bases.drain():  # the newest base, including one that came while we waited
                     self.take_base(brx)
-            frame = self.parse_frame(rx)
             if frame is None:
                 continue
             if self.lockstep:

@@ -13,6 +13,10 @@ limb processes. ``--limb`` (repeatable) serves a subset, so one process per limb
 
 Bases are published every ``--base-hz`` (50 Hz) so timed motions are smooth; in lockstep the
 plant waits for them (this node registers as answering ``base:<limb>`` every N ticks).
+
+A frame counts only if its body names its key's limb, its ``t`` is tick ``seq``'s time and
+its seq comes next for that limb (``StreamOrder``); a target only if it names a served limb
+and is not a copy of one already taken, and at most ``MAX_TARGETS`` wait per limb.
 """
 from __future__ import annotations
 
@@ -30,6 +34,10 @@ from musclenet.protocol.codec import decode_as
 from musclenet.protocol.errors import ProtocolError
 from musclenet.protocol.messages import BaseReference, PlantInfo, PostureTarget, SensorFrame
 from musclenet.protocol.session import add_network_arguments, network_options
+from musclenet.protocol.stream_order import StreamOrder, tick_time_agrees
+
+#: targets waiting for their start, per limb, at most
+MAX_TARGETS = 1024
 
 
 @dataclass
@@ -46,6 +54,8 @@ class LimbPosture:
     q_virtual: np.ndarray | None = None
     feedback: bool = False
     pretension: float | None = None
+    order: StreamOrder = field(default_factory=StreamOrder)  # of this limb's sensor frames
+    taken: set[bytes] = field(default_factory=set)  # payloads of the targets taken (replays)
 
     def add(self, target: PostureTarget) -> None:
         self.targets.append(target)
@@ -87,13 +97,34 @@ class Posture:
     def take_target(self, payload: bytes, key: str) -> None:
         try:
             target = decode_as(payload, PostureTarget)
-            if target.limb not in self.limbs:
-                raise ProtocolError(f"this node does not serve limb {target.limb!r}")
+            if target.limb not in self.limbs or key != self.rt.key(target.limb, keys.TARGET):
+                raise ProtocolError(f"target for limb {target.limb!r} on {key}")
             target.expect_shape(0, self.limbs[target.limb].n_joints)
+            lp = self.limbs[target.limb]
+            if payload in lp.taken:
+                raise ProtocolError("a copy of a target already taken")
+            if len(lp.targets) >= MAX_TARGETS:
+                raise ProtocolError(f"{len(lp.targets)} targets already wait")
         except ProtocolError as exc:
             self.rt.bad_input("target", key, exc)
             return
-        self.limbs[target.limb].add(target)
+        if len(lp.taken) < 4 * MAX_TARGETS:
+            lp.taken.add(payload)
+        lp.add(target)
+
+    def frame_counts(self, frame: SensorFrame, key: str) -> bool:
+        """The frame names ``key``'s limb, has its tick's time and comes next (else counted)."""
+        lp = self.limbs.get(frame.limb)
+        if lp is None or key != self.rt.key(frame.limb, keys.SENSORS):
+            why = f"frame for limb {frame.limb!r}"
+        elif not tick_time_agrees(frame.seq, frame.t, self.plant.control_hz):
+            why = f"t {frame.t!r} is not tick {frame.seq}'s time"
+        elif not (verdict := lp.order.check(frame.seq, time.monotonic())).accepted:
+            why = f"{verdict.value} seq {frame.seq} (stream at {lp.order.last})"
+        else:
+            return True
+        self.rt.bad_input("sensors", key, why, seq=frame.seq)
+        return False
 
     def on_frame(self, frame: SensorFrame) -> BaseReference | None:
         """Update the limb at a base tick; return the base to publish (None: not a base tick)."""
@@ -176,7 +207,8 @@ def run(args: argparse.Namespace) -> int:
                 node.take_target(trx.payload, trx.key)
             if rx is not None and rx.key in served:
                 frame = rt.decode_or_count(rx, SensorFrame, "sensors")
-                base = node.on_frame(frame) if frame is not None else None
+                ok = frame is not None and node.frame_counts(frame, rx.key)
+                base = node.on_frame(frame) if ok else None  # type: ignore[arg-type]
                 if base is not None:
                     rt.publish(rt.key(base.limb, keys.BASE), base, realtime=True)
             rt.maybe_status()
