@@ -14,11 +14,15 @@ process disappears (liveliness) is held at once (``controller_lost``). A limb th
 ``--miss-limit`` lockstep deadlines in a row is no longer waited for (``unresponsive``).
 ``--on-unresponsive`` says what then happens to the run: ``continue`` (default; event
 ``run_continues``) or ``stop`` (event ``run_stopping``, exit code 3).
+
+A command or base is taken only if its ``t`` is tick ``seq``'s time and its seq comes next
+for its limb's stream without passing the plant's own tick (``StreamOrder`` with the tick as
+horizon: nothing can answer a frame not yet published). Disturbance requests wait in a
+``DisturbanceQueue`` (which refuses undeclared limbs, copies and floods).
 """
 from __future__ import annotations
 
 import argparse
-import heapq
 import json
 import time
 from dataclasses import dataclass, field
@@ -27,6 +31,7 @@ import numpy as np
 
 from musclenet.nodes.runtime import ChannelInbox, Inbox, NodeRuntime, Received
 from musclenet.plant.controllers import ControllerRegistry
+from musclenet.plant.disturbance_queue import DisturbanceQueue
 from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription
 from musclenet.plant.drivers import DriverSpecError, make_driver, parse_sets
 from musclenet.plant.safety import CommandGate, CommandRejected
@@ -39,6 +44,7 @@ from musclenet.protocol.messages import (
     SensorFrame,
 )
 from musclenet.protocol.session import add_network_arguments, network_options
+from musclenet.protocol.stream_order import StreamOrder, tick_time_agrees
 
 CLOCKS = ("realtime", "lockstep")
 UNRESPONSIVE_POLICIES = ("continue", "stop")
@@ -74,6 +80,8 @@ class LimbChannel:
     held: bool = False
     base_seq: int = -1
     last_seq: int = -1  # seq of the newest command taken
+    commands: StreamOrder = field(default_factory=StreamOrder)  # order of its commands' seqs
+    bases: StreamOrder = field(default_factory=StreamOrder)  # ... and of its bases'
 
 
 class TickTimes:
@@ -129,8 +137,7 @@ class Plant:
         self.dt = 1.0 / self.desc.control_hz
         self.stats = TickStats()
         self.limbs: dict[str, LimbChannel] = {}
-        self._disturbances: list[tuple[float, int, DisturbanceRequest]] = []
-        self._dist_counter = 0
+        self._disturbances = DisturbanceQueue(lb.name for lb in self.desc.limbs)
         self.exit_code = 0
         #: --latency-log: one (limb index, seq, frame_stamp_ns, recv_ns, take_ns, n_active) per
         #: taken command; None when off (the only cost then is one ``is not None`` per command)
@@ -196,6 +203,7 @@ class Plant:
             if change.info is None:
                 self.rt.event("node_down", f"{change.kind}/{change.name} went away", "warn", seq=seq, t=t)
                 if change.name in self.limbs:
+                    self.limbs[change.name].commands.reset()  # a new process starts a new chain
                     self._hold(self.limbs[change.name], "controller_lost", seq, t)
                     self._controller_failed(f"{change.kind}/{change.name} went away", seq, t)
             else:
@@ -244,7 +252,11 @@ class Plant:
             self.stats.rejected_commands += 1
             self.rt.bad_input("command", rx.key, exc, seq=seq, t=t)
             return None
-        if (lockstep and cmd.seq != seq) or cmd.seq <= ch.last_seq:
+        if not tick_time_agrees(cmd.seq, cmd.t, self.desc.control_hz):
+            self.rt.bad_input("command", rx.key, f"t {cmd.t!r} is not tick {cmd.seq}'s time", seq=seq, t=t)
+            return None
+        if not ch.commands.check(cmd.seq, time.monotonic(), horizon=seq).accepted \
+                or (lockstep and cmd.seq != seq) or cmd.seq <= ch.last_seq:
             self.stats.stale_commands += 1
             self.rt.counters["stale_commands"] += 1
             return None
@@ -275,7 +287,14 @@ class Plant:
         if ch is None or not rx.key.endswith(f"/{base.limb}/{keys.BASE}"):
             self.rt.bad_input("base", rx.key, f"base for {base.limb!r} on the wrong key", seq=seq, t=t)
             return None
-        ch.base_seq = max(ch.base_seq, base.seq)
+        if not tick_time_agrees(base.seq, base.t, self.desc.control_hz):
+            self.rt.bad_input("base", rx.key, f"t {base.t!r} is not tick {base.seq}'s time", seq=seq, t=t)
+            return None
+        verdict = ch.bases.check(base.seq, time.monotonic(), horizon=seq)
+        if not verdict.accepted:
+            self.rt.bad_input("base", rx.key, f"{verdict.value} seq {base.seq} (tick {seq})", seq=seq, t=t)
+            return None
+        ch.base_seq = base.seq
         return base
 
     def _take_answer(self, rx: Received, seq: int, t: float, lockstep: bool) -> tuple[str, str] | None:
@@ -354,11 +373,10 @@ class Plant:
     def _apply_disturbances(self, seq: int, t: float) -> None:
         for rx in self.requests.drain():
             req = self.rt.decode_or_count(rx, DisturbanceRequest, "disturbance")
-            if req is not None:
-                self._dist_counter += 1
-                heapq.heappush(self._disturbances, (req.t_apply, self._dist_counter, req))
-        while self._disturbances and self._disturbances[0][0] <= t + 1e-12:
-            _, _, req = heapq.heappop(self._disturbances)
+            why = None if req is None else self._disturbances.offer(req)
+            if why is not None:
+                self.rt.bad_input("disturbance", rx.key, why, seq=seq, t=t)
+        for req in self._disturbances.due(t):
             try:
                 self.driver.disturb(Disturbance(kind=req.kind, limb=req.limb, params=dict(req.params)))
             except (DriverError, ValueError, KeyError) as exc:

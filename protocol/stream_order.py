@@ -8,7 +8,8 @@ publisher): from then on the genuine stream looks stale. ``StreamOrder`` keeps t
 * ``last < seq <= last + window`` (or ``seq == last`` with ``repeats``): the next message,
   accepted (``NEXT``);
 * ``seq`` above ``horizon`` (the highest seq that can exist yet, when the receiver knows it,
-  e.g. the plant's own tick): an outlier that can never be adopted;
+  e.g. the plant's own tick): an outlier that can never be adopted; with a horizon, every
+  seq in ``(last, horizon]`` is the next message (nothing there can be "far ahead");
 * ``seq <= last``: stale (a replay, a duplicate, a reordering), dropped;
 * ``seq > last + window``: an outlier, dropped. It starts (or continues) a *candidate* chain
   (the last few are kept, so forgeries in between do not break a real one), which is
@@ -73,7 +74,8 @@ class StreamOrder:
         last = self.last
         if last is None:
             return self._accept(seq, now, Order.NEXT)
-        if last < seq <= last + self.window or (self.repeats and seq == last):
+        upper = last + self.window if horizon is None else horizon
+        if last < seq <= upper or (self.repeats and seq == last):
             return self._accept(seq, now, Order.NEXT)
         if last - self.window <= seq <= last:
             self.stale += 1

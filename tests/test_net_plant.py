@@ -64,8 +64,10 @@ def test_plant_gate_rejects_bad_commands_and_slew_limits(tmp_path) -> None:  # n
         seq = [frames_of(sensors, "left_arm")[-1].seq]
 
         def command(ref, limb: str = "left_arm") -> MuscleCommand:
-            seq[0] += 1
-            return MuscleCommand(limb=limb, seq=seq[0] + 1000, t=0.0, stamp_ns=time.time_ns(),
+            # a frame newer than the last command's: a command answers a frame already published
+            seq[0] = wait_until(lambda: (s := frames_of(sensors, "left_arm")[-1].seq) > seq[0] and s,
+                                10, "a newer frame")
+            return MuscleCommand(limb=limb, seq=seq[0], t=seq[0] / 500.0, stamp_ns=time.time_ns(),
                                  ref_length=np.asarray(ref, dtype=np.float64))
 
         def applied_after(t_sent: float, n: int = 25) -> list[np.ndarray]:
@@ -157,7 +159,7 @@ def test_watchdog_holds_a_killed_limb_and_resumes_on_restart() -> None:
                 seq += 1
                 off = triangle(time.monotonic() - t_start)
                 for lb, p in bases.items():
-                    p.put(encode(BaseReference(limb=lb, seq=seq, t=0.0, stamp_ns=0,
+                    p.put(encode(BaseReference(limb=lb, seq=seq, t=seq / 500.0, stamp_ns=0,
                                                ref_length=np.full(N, REST + off))))
                 time.sleep(0.005)
 

@@ -80,6 +80,7 @@ def test_horizon_refuses_what_cannot_exist_yet() -> None:
     for i in range(10):  # never adopted, however often and however long the silence
         assert o.check(100 + i, 10.0 + i, horizon=7) is Order.OUTLIER
     assert o.check(7, 30.0, horizon=7) is Order.NEXT
+    assert o.check(5000, 30.1, horizon=5000) is Order.NEXT  # a controller back after a pause
 
 
 def test_repeats_allow_several_messages_per_tick() -> None:
