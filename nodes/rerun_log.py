@@ -25,16 +25,23 @@ The paper's figure signals are also sent alone, one entity each, so the blueprin
 show just them: ``.../length/m9`` and ``m10`` (under each of the four length entities; ``n``
 is the muscle number from PlantInfo, #9 = biceps, or index + 1 until it is known) and
 ``.../joint_angle/{E-p joint name}``.
+
+Untrusted input cannot bend the timeline or grow the logger without bound: see
+``record_limits.py`` (forged and replayed copies are counted as ``rejected``, floods of new
+keys or counters as ``capped``). A ``PlantInfo`` is adopted only from the plant's ``info``
+query (the recorder asks it), never from a put, which anyone can make.
 """
 from __future__ import annotations
 
 import re
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import rerun as rr
 
+from musclenet.nodes.record_limits import RecordLimits, timeline_time
 from musclenet.nodes.rerun_buffers import FloatArray, ScalarBuffer, TextBuffer
 from musclenet.nodes.stream_stats import RecorderStats, StreamStats
 from musclenet.protocol import codec
@@ -153,6 +160,8 @@ class RecordLogger:
     _extract: dict[tuple[str, str, int], dict[int, str]] = field(default_factory=dict)
     _spatial: list[_Spatial] = field(default_factory=list)
     _statics: list[tuple[str, Any]] = field(default_factory=list)
+    limits: RecordLimits = field(default_factory=RecordLimits)
+    clock: Callable[[], float] = time.monotonic  # for the limits' seq order
 
     # ------------------------------------------------------------------ inputs
     def ingest(self, key: str, payload: bytes) -> Message | None:
@@ -177,6 +186,11 @@ class RecordLogger:
         s = s or self.stats.stream(key)
         path = self.entity_of(key)
         seg = path.split("/")[1] if path.count("/") >= 1 else ""
+        why = self.limits.refuse(key, seg, msg, s, s.logged + self._pending.get(key, 0), self.clock())
+        if why is not None:
+            if why and self.on_malformed is not None:
+                self.on_malformed(s, ProtocolError(why))
+            return
         if isinstance(msg, SensorFrame):
             s.track_seq(msg.seq)
             self._sensor_frame(path, seg, msg)
@@ -191,16 +205,17 @@ class RecordLogger:
         elif isinstance(msg, ReflexEvent):
             self._reflex(path, seg, msg)
         elif isinstance(msg, NodeEvent):
-            t, tick = (msg.t, msg.seq) if msg.seq >= 0 else (self.now_t, self.now_tick)
+            t, tick = (self._time(msg.t), msg.seq) if msg.seq >= 0 else (self.now_t, self.now_tick)
             where = f" [{msg.limb}]" if msg.limb else ""
             self._text(path).append(t, tick, f"{msg.node}{where} {msg.kind}: {msg.text}",
                                     _LEVELS.get(msg.level, "INFO"))
         elif isinstance(msg, NodeStatus):
             for name, value in msg.counters.items():
-                self._scalar(f"{path}/{entity_part(name)}").append(
-                    msg.t or self.now_t, self.now_tick, [float(value)])
+                sub = f"{path}/{entity_part(name)}"
+                if self.limits.counter_allowed(key, sub, s):
+                    self._scalar(sub).append(self._time(msg.t or self.now_t), self.now_tick, [float(value)])
         elif isinstance(msg, DisturbanceRequest):
-            t = msg.t_apply if msg.t_apply > 0 else self.now_t
+            t = self._time(msg.t_apply) if msg.t_apply > 0 else self.now_t
             params = ", ".join(f"{k}={v:g}" for k, v in sorted(msg.params.items()))
             self._text(path).append(t, self.now_tick,
                                     f"disturbance {msg.kind} {msg.limb or '-'} id={msg.id or '-'} {params}",
@@ -210,11 +225,12 @@ class RecordLogger:
             self._text(path).append(self.now_t, self.now_tick,
                                     f"params {msg.limb}: C′={msg.c_prime:g} N Δl={msg.dl_stretch * 1e3:g} mm "
                                     f"Δt={msg.dt_loose:g} s trigger={msg.trigger} enabled={msg.enabled}")
-        elif isinstance(msg, PlantInfo):
-            self.set_plant_info(msg)
+        elif isinstance(msg, PlantInfo):  # a put: logged, not adopted (see the module docstring)
+            self._text(path).append(self.now_t, self.now_tick, f"PlantInfo put for {msg.robot!r} "
+                                    "(not adopted: only the plant's info query is)", "WARN")
         elif isinstance(msg, PostureTarget):
             angles = ", ".join(f"{a:.3f}" for a in msg.joint_angle)
-            self._text(path).append(msg.t_start or self.now_t, self.now_tick,
+            self._text(path).append(self._time(msg.t_start or self.now_t), self.now_tick,
                                     f"target {msg.limb}: [{angles}] rad over {msg.duration:g} s")
         else:
             self._text(path).append(self.now_t, self.now_tick, f"{msg.TYPE}: {msg!r}"[:500], "DEBUG")
@@ -228,6 +244,8 @@ class RecordLogger:
         s.decoded += 1
         parts = token_key.split("/")
         what = "/".join(parts[3:]) or token_key
+        if alive and len(parts) == 5:
+            self.limits.node_up(parts[3], parts[4])
         self._text(self.entity_of(token_key)).append(
             self.now_t, self.now_tick, f"{'up' if alive else 'down'}: {what}", "INFO" if alive else "WARN")
         self._pending[token_key] = self._pending.get(token_key, 0) + 1
@@ -239,6 +257,7 @@ class RecordLogger:
     def set_plant_info(self, info: PlantInfo) -> None:
         """Adopt the robot's description: muscle/joint names for entities and series."""
         self.plant_info = info
+        self.limits.checks.set_plant(info)
         self._extract.clear()
         self._styled.clear()  # re-log series names with the real muscle names
         lines = [f"# {info.robot}", f"control {info.control_hz:g} Hz, physics {info.physics_hz:g} Hz, "
@@ -263,6 +282,10 @@ class RecordLogger:
             if limb.name == name:
                 return limb
         return None
+
+    def _time(self, t: float) -> float:
+        """``t`` if the timeline can hold it, else the current sim time."""
+        return timeline_time(t, self.now_t)
 
     def entity_of(self, key: str) -> str:
         """The entity path of a Zenoh key: the key without its root segment."""

@@ -8,9 +8,9 @@ message must be dropped (``None``: take it):
 * its ``limb`` field is not its key's limb segment, or not a limb the plant declared
   (a disturbance may name no limb);
 * per-tick messages (frames, commands, bases, reflex events): ``t`` is not tick ``seq``'s
-  time (``tick_time_agrees``), the seq is stale or an unconfirmed jump for its key
-  (``StreamOrder``), or a reflex event repeats one already taken or names a muscle number
-  that is not its index's.
+  time (``tick_time_agrees``; before the plant's rate is known: ``|t|`` > ``MAX_SIM_TIME_S``),
+  the seq is stale or an unconfirmed jump for its key (``StreamOrder``), or a reflex event
+  repeats one already taken or names a muscle number that is not its index's.
 
 Pure (time is passed in): no Zenoh, no clock.
 """
@@ -42,6 +42,8 @@ STREAM_TYPES: dict[str, type[Message]] = {
     keys.DISTURBANCE: DisturbanceRequest,
 }
 PER_TICK = (SensorFrame, MuscleCommand, BaseReference, ReflexEvent)
+#: the largest |t| a per-tick message may carry before the plant's rate is known (~31 years)
+MAX_SIM_TIME_S = 1e9
 
 
 class StreamFilter:
@@ -84,8 +86,9 @@ class StreamFilter:
                 f"a disturbance for undeclared limb {limb!r}"
         if limb != parsed.limb:
             return f"body names limb {limb!r}, key {parsed.limb!r}"
-        if self.plant is None:
-            return None  # nothing to check seqs and limbs against yet
+        if self.plant is None:  # nothing to check seqs and limbs against yet
+            t = getattr(msg, "t", 0.0)
+            return None if abs(t) <= MAX_SIM_TIME_S else f"t {t!r} out of range"
         info = self.limbs.get(limb)
         if info is None:
             return f"limb {limb!r} is not one the plant declared"

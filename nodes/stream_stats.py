@@ -5,11 +5,17 @@ messages carry consecutive tick numbers (SensorFrame, MuscleCommand): a jump fro
 k + n (n > 1) is one gap of n - 1 missing messages; a seq at or below the last one is
 counted as ``seq_backwards`` (a restart or reordering) and restarts the tracking.
 ``first_seq`` > 0 means the stream had started before the recorder heard it.
+``rejected`` counts decoded messages the logger refused (``StreamFilter``: a forged or
+replayed copy), ``capped`` what a key sent beyond what one key may add. At most
+``MAX_STREAMS`` keys get counters of their own; further keys share ``OTHER_KEYS``.
 """
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 from typing import Any
+
+MAX_STREAMS = 512
+OTHER_KEYS = "(other keys)"
 
 
 @dataclass
@@ -22,6 +28,8 @@ class StreamStats:
     decoded: int = 0
     logged: int = 0
     malformed: int = 0
+    rejected: int = 0
+    capped: int = 0
     seq_gaps: int = 0
     seq_missing: int = 0
     seq_backwards: int = 0
@@ -59,12 +67,17 @@ class RecorderStats:
         """The counters of ``key``, created on first use."""
         s = self.streams.get(key)
         if s is None:
-            s = self.streams[key] = StreamStats(key)
+            if len(self.streams) >= MAX_STREAMS:
+                key = OTHER_KEYS
+                s = self.streams.get(key)
+            if s is None:
+                s = self.streams[key] = StreamStats(key)
         return s
 
     def totals(self) -> dict[str, int]:
         """Sums of every counter over all streams."""
-        names = ("received", "decoded", "logged", "malformed", "seq_gaps", "seq_missing", "seq_backwards")
+        names = ("received", "decoded", "logged", "malformed", "rejected", "capped", "seq_gaps",
+                 "seq_missing", "seq_backwards")
         return {n: sum(getattr(s, n) for s in self.streams.values()) for n in names}
 
     def as_dict(self) -> dict[str, Any]:

@@ -65,10 +65,10 @@ def test_seq_gaps_and_missing() -> None:
     s = logger.stats.streams[COMMAND]
     assert s.seq_gaps == 2
     assert s.seq_missing == 2 + 3
-    assert s.seq_backwards == 1  # the repeated 10
+    assert s.seq_backwards == 0 and s.rejected == 1  # the repeated 10 is refused, not logged
     assert s.first_seq == 0 and s.as_dict()["first_seq"] == 0 and "last_seq" not in s.as_dict()
     ref = logger.scalars[f"{ROBOT}/left_arm/command/ref_length"]
-    assert len(ref) == 8 and ref.extract[8] == "m9"
+    assert len(ref) == 7 and ref.extract[8] == "m9"
 
 
 def test_delta_f_skips_across_a_gap() -> None:
