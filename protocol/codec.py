@@ -5,12 +5,21 @@ schema version ``[major, minor]``) and one entry per field. Float arrays (``f8[]
 msgpack ``bin`` holding little-endian IEEE-754 float64 values back to back (8 bytes per
 element, no header), so 10 tensions cost 82 bytes. Everything else is plain msgpack.
 
+Since schema 1.2 every message ends with the map entry ``"crc"``: a uint32 (always written as
+msgpack ``uint32``, ``0xce`` + 4 bytes big-endian) holding the CRC-32 (zlib's, the IEEE
+polynomial) of every byte of the message before that entry. A 1.2+ message without it, or
+with one that does not match, is refused (``IntegrityError``): a flipped bit anywhere in a
+copy of a real message is caught, so a corrupted copy can never pass for the original. It is
+no defence against a deliberate forger, who recomputes it (authentication is: see
+docs/reliability.md). Messages of schema 1.0/1.1 carry none and are accepted as before.
+
 ``decode`` accepts any bytes: whatever is wrong, it raises a ``ProtocolError`` subclass that
 says what, and nothing else.
 """
 from __future__ import annotations
 
 import math
+import zlib
 from dataclasses import MISSING, fields
 from typing import Any, TypeVar
 
@@ -19,6 +28,7 @@ import numpy as np
 
 from musclenet.protocol.errors import (
     ArrayLengthError,
+    IntegrityError,
     NonFiniteError,
     ProtocolError,
     SchemaError,
@@ -45,6 +55,32 @@ _F8 = np.dtype("<f8")
 _unpackb = msgpack.unpackb
 _MAX_ARRAY = 4096
 _INT64_MIN, _INT64_MAX = -(1 << 63), (1 << 63) - 1
+#: the trailer: fixstr "crc", the uint32 marker, then 4 bytes of CRC-32
+_CRC_ENTRY = b"\xa3crc\xce"
+_CRC_TAIL = len(_CRC_ENTRY) + 4
+#: the first schema minor whose messages must carry the crc
+CRC_SINCE = (1, 2)
+_packb = msgpack.packb
+
+
+def pack_body(body: dict[str, Any]) -> bytes:
+    """The wire bytes of a message map (``type``, ``v``, fields), sealed with its ``crc``."""
+    body.pop("crc", None)
+    body["crc"] = 0xFFFFFFFF  # a placeholder that msgpack writes as uint32, like every crc
+    raw = _packb(body, use_bin_type=True)
+    del body["crc"]
+    return raw[:-4] + (zlib.crc32(raw[:-_CRC_TAIL]) & 0xFFFFFFFF).to_bytes(4, "big")
+
+
+def _check_crc(data: bytes, body: dict[str, Any], version: list[int]) -> None:
+    crc = body.get("crc")
+    if crc is None and (version[0], version[1]) < CRC_SINCE:
+        return
+    if type(crc) is not int or data[-_CRC_TAIL:-4] != _CRC_ENTRY:
+        raise IntegrityError(f"{body['type']}: a schema {version[0]}.{version[1]} message must end "
+                             "with its uint32 'crc' entry")
+    if zlib.crc32(data[:-_CRC_TAIL]) != crc:
+        raise IntegrityError(f"{body['type']}: crc does not match the message's bytes (corrupted)")
 
 
 def _encode_value(kind: str, value: Any) -> Any:
@@ -82,7 +118,7 @@ def encode(msg: Message) -> bytes:
         return fast(msg)
     body = {"type": msg.TYPE, "v": list(SCHEMA_VERSION)}
     body.update(_fields_map(msg))
-    return msgpack.packb(body, use_bin_type=True)
+    return pack_body(body)
 
 
 def _bad(name: str, kind: str, value: Any) -> SchemaError:
@@ -167,9 +203,9 @@ def unpack(data: bytes | bytearray | memoryview) -> dict[str, Any]:
     """Unpack the envelope and check type and version; return the raw map."""
     if len(data) > MAX_MESSAGE_BYTES:
         raise SchemaError(f"message of {len(data)} bytes exceeds the {MAX_MESSAGE_BYTES}-byte limit")
+    data = data if type(data) is bytes else bytes(data)
     try:
-        body = _unpackb(data if type(data) is bytes else bytes(data), raw=False, strict_map_key=True,
-                        use_list=True)
+        body = _unpackb(data, raw=False, strict_map_key=True, use_list=True)
     except msgpack.ExtraData:
         raise TruncatedError("trailing bytes after the message") from None
     except (ValueError, TypeError, msgpack.UnpackException, RecursionError) as exc:
@@ -192,6 +228,7 @@ def unpack(data: bytes | bytearray | memoryview) -> dict[str, Any]:
     if version[0] != SCHEMA_VERSION[0]:
         raise VersionError(f"{type_name}: schema major version {version[0]} is not supported "
                            f"(this side speaks {SCHEMA_VERSION[0]}.x)")
+    _check_crc(data, body, version)
     return body
 
 
@@ -230,7 +267,6 @@ def decode_as(data: bytes | bytearray | memoryview, expect: type[M]) -> M:
 _SENSOR_FIELDS = ("limb", "seq", "t", "stamp_ns", "tension", "length", "joint_angle", "ref_length",
                   "base_seq")
 _COMMAND_FIELDS = ("limb", "seq", "t", "stamp_ns", "ref_length", "frame_stamp_ns", "base_seq", "n_active")
-_packb = msgpack.packb
 _new = object.__new__
 
 
@@ -249,18 +285,18 @@ def _require_limb_name(m: SensorFrame | MuscleCommand) -> None:
 
 def _encode_sensor_frame(m: SensorFrame) -> bytes:
     _require_limb_name(m)
-    return _packb({"type": "SensorFrame", "v": list(SCHEMA_VERSION), "limb": m.limb, "seq": int(m.seq),
-                   "t": float(m.t), "stamp_ns": int(m.stamp_ns), "tension": _f8(m.tension),
-                   "length": _f8(m.length), "joint_angle": _f8(m.joint_angle),
-                   "ref_length": _f8(m.ref_length), "base_seq": int(m.base_seq)}, use_bin_type=True)
+    return pack_body({"type": "SensorFrame", "v": list(SCHEMA_VERSION), "limb": m.limb, "seq": int(m.seq),
+                      "t": float(m.t), "stamp_ns": int(m.stamp_ns), "tension": _f8(m.tension),
+                      "length": _f8(m.length), "joint_angle": _f8(m.joint_angle),
+                      "ref_length": _f8(m.ref_length), "base_seq": int(m.base_seq)})
 
 
 def _encode_muscle_command(m: MuscleCommand) -> bytes:
     _require_limb_name(m)
-    return _packb({"type": "MuscleCommand", "v": list(SCHEMA_VERSION), "limb": m.limb, "seq": int(m.seq),
-                   "t": float(m.t), "stamp_ns": int(m.stamp_ns), "ref_length": _f8(m.ref_length),
-                   "frame_stamp_ns": int(m.frame_stamp_ns), "base_seq": int(m.base_seq),
-                   "n_active": int(m.n_active)}, use_bin_type=True)
+    return pack_body({"type": "MuscleCommand", "v": list(SCHEMA_VERSION), "limb": m.limb,
+                      "seq": int(m.seq), "t": float(m.t), "stamp_ns": int(m.stamp_ns),
+                      "ref_length": _f8(m.ref_length), "frame_stamp_ns": int(m.frame_stamp_ns),
+                      "base_seq": int(m.base_seq), "n_active": int(m.n_active)})
 
 
 def _int_in(value: Any, lo: int) -> bool:

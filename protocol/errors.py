@@ -32,3 +32,7 @@ class ArrayLengthError(SchemaError):
 
 class NonFiniteError(SchemaError):
     """A float field or array element is NaN or infinite."""
+
+
+class IntegrityError(ProtocolError):
+    """The message's ``crc`` does not match its bytes (or a 1.2+ message has none)."""

@@ -24,7 +24,7 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Schema version spoken by this code: (major, minor). A different major is refused; a
 #: newer minor is accepted and its unknown fields are ignored.
-SCHEMA_VERSION: tuple[int, int] = (1, 1)
+SCHEMA_VERSION: tuple[int, int] = (1, 2)
 
 REFLEX_KINDS = ("stretch", "golgi", "reciprocal")
 TRIGGERS = ("tension", "velocity")

@@ -26,7 +26,7 @@ import zenoh
 from zenoh.handlers import FifoChannel
 
 from musclenet.protocol import keys
-from musclenet.protocol.codec import decode, encode
+from musclenet.protocol.codec import decode, encode, pack_body
 from musclenet.protocol.messages import SCHEMA_VERSION, Message, NodeEvent, NodeInfo, PlantInfo
 from musclenet.protocol.session import NetworkOptions, open_session
 
@@ -59,14 +59,15 @@ def wait_until(pred: Callable[[], Any], timeout: float, what: str, poll: float =
 def raw_message(type_name: str, **fields: Any) -> bytes:
     """msgpack bytes in the wire format, bypassing the dataclass checks (NaN, bad ranges).
 
-    numpy arrays become little-endian float64 ``bin`` fields as the codec writes them.
+    numpy arrays become little-endian float64 ``bin`` fields as the codec writes them; the
+    map is sealed with its ``crc`` as every 1.2 sender's is.
     """
     body: dict[str, Any] = {"type": type_name, "v": list(SCHEMA_VERSION)}
     for name, value in fields.items():
         if isinstance(value, np.ndarray):
             value = np.ascontiguousarray(value, dtype="<f8").tobytes()
         body[name] = value
-    return msgpack.packb(body, use_bin_type=True)
+    return pack_body(body)
 
 
 def raw_from(msg: Message, **overrides: Any) -> bytes:
@@ -76,7 +77,7 @@ def raw_from(msg: Message, **overrides: Any) -> bytes:
         if isinstance(value, np.ndarray):
             value = np.ascontiguousarray(value, dtype="<f8").tobytes()
         body[name] = value
-    return msgpack.packb(body, use_bin_type=True)
+    return pack_body(body)
 
 
 class Proc:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 
-import msgpack
 import numpy as np
 import pytest
 
@@ -18,7 +17,7 @@ RNG = np.random.default_rng(7)
 def generic_bytes(msg) -> bytes:
     body = {"type": msg.TYPE, "v": list(SCHEMA_VERSION)}
     body.update(codec._fields_map(msg))
-    return msgpack.packb(body, use_bin_type=True)
+    return codec.pack_body(body)
 
 
 def frames(n: int):
@@ -72,14 +71,14 @@ BAD_VALUES = [None, True, 1, -1, -2, 1 << 63, 1.5, math.nan, math.inf, "x", "Bad
 def test_every_bad_field_gives_the_generic_error(cls) -> None:
     msg = next(m for m in frames(5) if type(m) is cls)
     body = codec.unpack(codec.encode(msg))
-    for field in [k for k in body if k not in ("type", "v")]:
+    for field in [k for k in body if k not in ("type", "v", "crc")]:
         for bad in BAD_VALUES + ["__missing__"]:
             b = dict(body)
             if bad == "__missing__":
                 del b[field]
             else:
                 b[field] = bad
-            wire = msgpack.packb(b, use_bin_type=True)
+            wire = codec.pack_body(dict(b))  # sealed: the error must be the field's, not the crc's
             got = _error(lambda w=wire: codec.decode(w, cls))
             want = _error(lambda b=b: codec._build(cls, b))
             assert got == want, (field, bad)

@@ -5,6 +5,7 @@ import importlib.util
 import math
 import struct
 import sys
+import zlib
 from dataclasses import MISSING, fields
 from pathlib import Path
 from typing import Any
@@ -14,7 +15,7 @@ import numpy as np
 import pytest
 
 from musclenet.protocol import codec
-from musclenet.protocol.codec import MAX_MESSAGE_BYTES, decode, decode_as, encode, unpack
+from musclenet.protocol.codec import MAX_MESSAGE_BYTES, decode, decode_as, encode, pack_body, unpack
 from musclenet.protocol.errors import (
     ArrayLengthError,
     NonFiniteError,
@@ -60,6 +61,10 @@ def raw(data: bytes) -> dict[str, Any]:
 
 
 def pack(body: Any) -> bytes:
+    """msgpack of ``body``; a map is sealed with a fresh ``crc`` (as a 1.2 sender would), so
+    the test sees the error of what it changed, not a crc mismatch."""
+    if isinstance(body, dict):
+        return pack_body(dict(body))
     return msgpack.packb(body, use_bin_type=True)
 
 
@@ -119,12 +124,15 @@ def test_decode_accepts_any_buffer(buffer: Any) -> None:
 def test_sensor_frame_layout_is_as_documented() -> None:
     """Independent of the codec: the envelope, key order and float64 bin encoding."""
     golden = GEN.fixture_path("SensorFrame").read_bytes()
-    assert golden[0] == 0x8B  # fixmap of 11 entries: type, v + 9 fields
+    assert golden[0] == 0x8C  # fixmap of 12 entries: type, v + 9 fields + crc
     body = msgpack.unpackb(golden, raw=False)
     assert list(body) == ["type", "v", "limb", "seq", "t", "stamp_ns", "tension", "length",
-                          "joint_angle", "ref_length", "base_seq"]
+                          "joint_angle", "ref_length", "base_seq", "crc"]
     assert body["type"] == "SensorFrame"
-    assert body["v"] == [1, 1] == list(SCHEMA_VERSION)
+    assert body["v"] == [1, 2] == list(SCHEMA_VERSION)
+    # the crc entry closes the message: fixstr "crc", uint32, CRC-32 of every byte before it
+    assert golden[-9:-4] == b"\xa3crc\xce"
+    assert body["crc"] == zlib.crc32(golden[:-9]) == int.from_bytes(golden[-4:], "big")
     assert body["tension"] == f8(20.0, 35.5, -1.25)
     assert body["length"] == f8(0.25, 0.3125, 0.2)
     assert body["joint_angle"] == f8(0.5, -0.125)
@@ -492,7 +500,10 @@ def test_integer_valued_float_on_the_wire_is_accepted() -> None:
 def test_float32_on_the_wire_is_accepted() -> None:
     body = ref_body("SensorFrame")
     body["t"] = 0.5
+    del body["crc"]
+    body["crc"] = 0xFFFFFFFF
     data = msgpack.packb(body, use_bin_type=True, use_single_float=True)
+    data = data[:-4] + zlib.crc32(data[:-9]).to_bytes(4, "big")  # sealed as a float32 sender would
     assert decode_as(data, SensorFrame).t == 0.5
 
 
