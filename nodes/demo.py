@@ -4,12 +4,18 @@ Launches ``deploy/local.toml`` (plant in lockstep, both limb processes, posture,
 scenario; Zenoh peers on loopback, no router, headless) with the demo scenario, writes
 ``runs/<id>/`` (the Rerun recording, the trace, a summary) and prints the summary and how to
 open the recording.
+
+``--secure`` runs ``deploy/secure/demo.toml`` instead: the same nodes as clients of a TLS
+router with client certificates and access control by certificate name; it makes the
+certificates (``deploy/secure/make-certs.sh``, needs openssl) if ``deploy/secure/certs/`` has
+none, and runs from the checkout (the certificate paths are relative to it).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -30,10 +36,29 @@ def default_deploy_dir() -> Path:
 
 
 def prepare(launch_file: Path, scenario: Path, run_dir: Path) -> LaunchConfig:
-    """The launch config with the recorder and scenario writing into ``run_dir``."""
+    """The launch config with the recorder and scenario writing into ``run_dir`` (a Zenoh
+    config file their arguments name is kept)."""
     config = LaunchConfig.from_file(launch_file)
-    config = config.replace_process("recorder", args=("--out", str(run_dir / "recording.rrd")))
-    return config.replace_process("scenario", args=(str(scenario), "--out", str(run_dir)))
+
+    def zenoh_config(name: str) -> tuple[str, ...]:
+        args = tuple(config.process(name).args)
+        i = args.index("--zenoh-config") if "--zenoh-config" in args else -1
+        return args[i:i + 2] if i >= 0 else ()
+
+    config = config.replace_process("recorder", args=("--out", str(run_dir / "recording.rrd"),
+                                                      *zenoh_config("recorder")))
+    return config.replace_process("scenario", args=(str(scenario), "--out", str(run_dir),
+                                                    *zenoh_config("scenario")))
+
+
+def ensure_certificates(deploy: Path) -> None:
+    """Make the secure demo's test certificates unless ``deploy/secure/certs/`` has them."""
+    certs = deploy / "secure" / "certs"
+    if not (certs / "ca.pem").is_file():
+        print(f"musclenet demo: making test certificates in {certs} (deploy/secure/make-certs.sh)",
+              flush=True)
+        subprocess.run(["sh", str(deploy / "secure" / "make-certs.sh"), str(certs)], check=True,
+                       timeout=120)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -43,6 +68,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="scenario file (default: deploy/scenarios/demo.toml)")
     parser.add_argument("--runs", type=Path, default=Path("runs"), help="parent of the run folder")
     parser.add_argument("--id", default=None, help="run id (default: a timestamp)")
+    parser.add_argument("--secure", action="store_true",
+                        help="run deploy/secure/demo.toml: TLS router, client certificates and "
+                             "access control (makes test certificates if there are none)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,13 +79,22 @@ def run(args: argparse.Namespace) -> int:
     except FileNotFoundError as exc:
         print(f"musclenet demo: {exc}", file=sys.stderr)
         return 2
-    launch_file = args.launch or deploy / "local.toml"
-    scenario = args.scenario or deploy / "scenarios" / "demo.toml"
+    default_launch = deploy / "secure" / "demo.toml" if args.secure else deploy / "local.toml"
+    launch_file = (args.launch or default_launch).resolve()
+    scenario = (args.scenario or deploy / "scenarios" / "demo.toml").resolve()
     run_id = args.id or time.strftime("%Y%m%d-%H%M%S")
-    run_dir = (args.runs / run_id).resolve()
+    args.runs = args.runs.resolve()
+    run_dir = args.runs / run_id
+    if args.secure:
+        try:
+            ensure_certificates(deploy)
+        except (OSError, subprocess.SubprocessError) as exc:
+            print(f"musclenet demo: cannot make the certificates: {exc}", file=sys.stderr)
+            return 2
+        os.chdir(deploy.parent)  # the certificate paths in deploy/secure/*.json5 are relative
     run_dir.mkdir(parents=True, exist_ok=True)
     try:
-        config = prepare(launch_file, scenario.resolve(), run_dir)
+        config = prepare(launch_file, scenario, run_dir)
     except (LaunchConfigError, KeyError) as exc:
         print(f"musclenet demo: {exc}", file=sys.stderr)
         return 2
