@@ -33,6 +33,9 @@ from musclenet.protocol.session import add_network_arguments, network_options
 OBSERVED = (keys.SENSORS, keys.COMMAND, keys.BASE, keys.REFLEX, keys.EVENTS)
 #: exit code of a scenario that hit its wall-clock bound before the sim reached its duration
 EXIT_WALL_LIMIT = 4
+#: after the last frame: how long the commands and bases answering it may take to arrive
+#: (they come from other processes than the frame, so they may come after it)
+ANSWER_GRACE_S = 0.1
 
 
 def default_max_wall(duration: float) -> float:
@@ -120,6 +123,8 @@ def play(rt: NodeRuntime, scenario: Scenario, out: Path, wait_timeout: float,
     while not rt.stop:
         got = take_all()
         if min(t_last.values()) >= t_end:
+            time.sleep(ANSWER_GRACE_S)  # the last frames' commands and bases are still on their way
+            take_all()
             break
         if time.monotonic() >= wall_end:
             rt.event("wall_limit", f"the sim reached t={min(t_last.values()):.3f} s of "
