@@ -63,7 +63,16 @@ def main(argv: list[str] | None = None) -> int:
     module = importlib.import_module(module_name)
     parser = argparse.ArgumentParser(prog=f"musclenet {name}", description=help_)
     module.add_arguments(parser)
-    return int(module.run(parser.parse_args(rest)) or 0)
+    args = parser.parse_args(rest)
+    if name not in NODE_COMMANDS:
+        return int(module.run(args) or 0)
+    from musclenet.protocol.session_auth import CredentialsError, SessionOpenError
+
+    try:
+        return int(module.run(args) or 0)
+    except (SessionOpenError, CredentialsError) as e:  # a clear line, not a traceback
+        print(f"musclenet {name}: error: {e}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ from pathlib import Path
 import zenoh
 
 from musclenet.protocol.keys import DEFAULT_ROBOT, DEFAULT_ROOT, validate_name
+from musclenet.protocol.session_auth import explain_open_failure, insert_credentials
 
 MODES = ("peer", "client", "router")
 #: Where a node listens when neither a flag nor its config file says: loopback only, so no
@@ -32,6 +33,8 @@ class NetworkOptions:
     root: str = DEFAULT_ROOT
     robot: str = DEFAULT_ROBOT
     lease_ms: int | None = None
+    #: a file with one line ``user:password`` (Zenoh user/password authentication)
+    credentials_file: Path | None = None
     extra_json5: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -59,13 +62,17 @@ def add_network_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--lease-ms", type=int, default=None, metavar="MS",
                    help="Zenoh lease: a frozen or unreachable peer counts as gone after it "
                         "(default: the config file's, else Zenoh's 10000)")
+    g.add_argument("--zenoh-credentials", type=Path, default=None, metavar="FILE",
+                   help="log in with the user name and password in FILE (one line "
+                        "'user:password', as in the router's dictionary file)")
 
 
 def network_options(args: argparse.Namespace) -> NetworkOptions:
     """Build ``NetworkOptions`` from parsed ``add_network_arguments`` flags."""
     return NetworkOptions(mode=args.mode, listen=tuple(args.listen), connect=tuple(args.connect),
                           config_file=args.zenoh_config, root=args.root, robot=args.robot,
-                          lease_ms=getattr(args, "lease_ms", None))
+                          lease_ms=getattr(args, "lease_ms", None),
+                          credentials_file=getattr(args, "zenoh_credentials", None))
 
 
 #: Transmission queue (batches) of the REAL_TIME priority. Zenoh's default is 2: a realtime
@@ -102,6 +109,8 @@ def make_config(opts: NetworkOptions) -> zenoh.Config:
         config.insert_json5(queue_key, str(REAL_TIME_TX_QUEUE))
     if opts.lease_ms is not None:
         config.insert_json5("transport/link/tx/lease", str(int(opts.lease_ms)))
+    if opts.credentials_file is not None:
+        insert_credentials(config, opts.credentials_file)
     for key, value in opts.extra_json5.items():
         config.insert_json5(key, value)
     return config
@@ -113,6 +122,11 @@ def listen_endpoints(opts: NetworkOptions) -> list[str]:
 
 
 def open_session(opts: NetworkOptions) -> zenoh.Session:
-    """Open a session; callers must close it (``with`` or ``try/finally``), or exit hangs."""
+    """Open a session; callers must close it (``with`` or ``try/finally``), or exit hangs.
+    Raises ``SessionOpenError`` (a ``zenoh.ZError``) saying as whom and what answered."""
     zenoh.init_log_from_env_or("error")
-    return zenoh.open(make_config(opts))
+    config = make_config(opts)
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as e:
+        raise explain_open_failure(config, e) from e
