@@ -7,9 +7,11 @@ fast and a broken optional module cannot stop the others. Each module listed in
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
 from importlib.metadata import version
+from typing import NoReturn
 
 # name -> (module, one-line help). Order is the order shown by --help.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -48,6 +50,8 @@ def _top_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand. A node command (``NODE_COMMANDS``) owns its process: it ends it
+    with ``exit_without_teardown`` instead of returning."""
     argv = list(sys.argv[1:] if argv is None else argv)
     top = _top_parser()
     if not argv or argv[0] not in SUBCOMMANDS:
@@ -69,10 +73,32 @@ def main(argv: list[str] | None = None) -> int:
     from musclenet.protocol.session_auth import CredentialsError, SessionOpenError
 
     try:
-        return int(module.run(args) or 0)
+        code = int(module.run(args) or 0)
     except (SessionOpenError, CredentialsError) as e:  # a clear line, not a traceback
         print(f"musclenet {name}: error: {e}", file=sys.stderr)
-        return 1
+        code = 1
+    exit_without_teardown(code)
+
+
+def exit_without_teardown(code: int) -> NoReturn:
+    """End a node's process now that it has returned: flush stdio, run the atexit handlers
+    (Rerun's shutdown among them), then ``os._exit`` without the interpreter's teardown.
+
+    A node has closed its session and its files by the time ``run`` returns. What is left is
+    freeing numpy, MuJoCo, Rerun, pyarrow and Zenoh module by module: ~0.1 s of CPU, but
+    0.6-2 s of wall time on a loaded 2-core host, the largest part of a recorder's stop there,
+    which the launcher's grace period (5 s on the plant host) then did not always cover. It
+    also skips joining non-daemon threads, so a thread left behind (a Zenoh callback thread
+    of a session someone forgot to close) cannot hang the exit.
+    """
+    import atexit
+    import os
+
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    atexit._run_exitfuncs()
+    os._exit(code)
 
 
 if __name__ == "__main__":
