@@ -96,11 +96,16 @@ def test_multihost_launch_files_on_loopback(tmp_path: Path) -> None:
         nodes.append(plant)
         assert plant.wait(120) == 0, "\n".join(n.output()[-5000:] for n in nodes)
         check_run(tmp_path, plant)
-        assert "plant_lost" in limbs.output()  # the limbs saw the plant end and wait for a new one
+        # the limbs saw the plant end and wait for a new one (their line may come after the
+        # plant host's exit on a loaded machine: wait for it, do not just look)
+        limbs.wait_line("plant_lost", 15)
         assert limbs.popen.poll() is None
         assert any(tmp_path.joinpath("runs").glob("recording.0000.rrd"))
     finally:
-        pids = stop_all(list(reversed(nodes)))
+        # the limb host before the router, as on real hosts: its clients stop with their
+        # router still there
+        order = ("plant-host", "limb-host", "router-host")
+        pids = stop_all(sorted(nodes, key=lambda n: order.index(n.name)))
     for node in nodes:
         assert node.popen.returncode == 0, node.output()[-3000:]
     assert wait_gone(pids, 5) == []
