@@ -86,8 +86,8 @@ def exit_without_teardown(code: int) -> NoReturn:
 
     A node has closed its session and its files by the time ``run`` returns. What is left is
     freeing numpy, MuJoCo, Rerun, pyarrow and Zenoh module by module: ~0.1 s of CPU, but
-    0.6-2 s of wall time on a loaded 2-core host, the largest part of a recorder's stop there,
-    which the launcher's grace period (5 s on the plant host) then did not always cover. It
+    0.6-2 s of wall time on a loaded 2-core host, the largest part of a recorder's stop there
+    (up to 4.7 s from SIGINT to exit, against the plant host's 5 s grace period). It
     also skips joining non-daemon threads, so a thread left behind (a Zenoh callback thread
     of a session someone forgot to close) cannot hang the exit.
     """
