@@ -113,25 +113,35 @@ def test_multihost_launch_files_on_loopback(tmp_path: Path) -> None:
 
 # -- network namespaces ------------------------------------------------------------------------
 
-NS = ("mnet-router", "mnet-plant", "mnet-limbs")
-ADDR = {"mnet-router": "10.77.0.1", "mnet-plant": "10.77.0.2", "mnet-limbs": "10.77.0.3"}
-BRIDGE = "mnetbr0"
+#: Names of this test run's namespaces and links carry our pid: two runs at once (several
+#: suites share the machine) or a previous run's devices the kernel is still tearing down
+#: would otherwise collide on fixed names (seen: "ip link add" failing with File exists, and
+#: one run's clean-up deleting the other's namespaces). Interface names stay within 15 chars.
+_TAG = f"{os.getpid() % 100_000:05d}"
+NS = {role: f"mnet-{role}-{_TAG}" for role in ("router", "plant", "limbs")}
+ADDR = {"router": "10.77.0.1", "plant": "10.77.0.2", "limbs": "10.77.0.3"}
+BRIDGE = f"mnb{_TAG}"
+VETH = {role: (f"mnh{i}{_TAG}", f"mnp{i}{_TAG}") for i, role in enumerate(NS)}
 
 
 def _ip(*args: str) -> None:
-    subprocess.run(["ip", *args], check=True, capture_output=True, timeout=10)
+    done = subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10)
+    if done.returncode != 0:
+        raise RuntimeError(f"ip {' '.join(args)}: exit {done.returncode}: {done.stderr.strip()}")
 
 
 def _cleanup_netns() -> None:
-    for ns in NS:
+    for ns in NS.values():
         subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
+    for host, _ in VETH.values():  # a pair whose peer never reached its namespace
+        subprocess.run(["ip", "link", "del", host], capture_output=True, timeout=10)
     subprocess.run(["ip", "link", "del", BRIDGE], capture_output=True, timeout=10)
 
 
 def _can_netns() -> bool:
     if os.geteuid() != 0 or shutil.which("ip") is None:
         return False
-    probe = "mnet-probe"
+    probe = f"mnet-probe-{_TAG}"
     ok = subprocess.run(["ip", "netns", "add", probe], capture_output=True).returncode == 0
     subprocess.run(["ip", "netns", "del", probe], capture_output=True)
     return ok
@@ -144,14 +154,14 @@ def namespaces():
     try:
         _ip("link", "add", BRIDGE, "type", "bridge")
         _ip("link", "set", BRIDGE, "up")
-        for i, ns in enumerate(NS):
+        for role, ns in NS.items():
             _ip("netns", "add", ns)
-            host, peer = f"mnetv{i}", f"mnetp{i}"
+            host, peer = VETH[role]
             _ip("link", "add", host, "type", "veth", "peer", "name", peer)
             _ip("link", "set", peer, "netns", ns)
             _ip("link", "set", host, "master", BRIDGE)
             _ip("link", "set", host, "up")
-            _ip("-n", ns, "addr", "add", f"{ADDR[ns]}/24", "dev", peer)
+            _ip("-n", ns, "addr", "add", f"{ADDR[role]}/24", "dev", peer)
             _ip("-n", ns, "link", "set", peer, "up")
             _ip("-n", ns, "link", "set", "lo", "up")
         yield
@@ -161,19 +171,19 @@ def namespaces():
 
 @pytest.mark.skipif(not _can_netns(), reason="needs root and iproute2 (ip netns)")
 def test_multihost_in_network_namespaces(tmp_path: Path) -> None:
-    files = prepare(tmp_path, ADDR["mnet-router"], 7447)
+    files = prepare(tmp_path, ADDR["router"], 7447)
     nodes: list[Node] = []
     with namespaces():
         try:
             router = launch("router-host", files / "router.toml",
-                            ["ip", "netns", "exec", "mnet-router"])
+                            ["ip", "netns", "exec", NS["router"]])
             nodes.append(router)
             router.wait_line("router listening on tcp/10.77.0.1:7447", 30)
             limbs = launch("limb-host", files / "limb-host.toml",
-                           ["ip", "netns", "exec", "mnet-limbs"])
+                           ["ip", "netns", "exec", NS["limbs"]])
             nodes.append(limbs)
             plant = launch("plant-host", files / "plant-host.toml",
-                           ["ip", "netns", "exec", "mnet-plant"])
+                           ["ip", "netns", "exec", NS["plant"]])
             nodes.append(plant)
             assert plant.wait(120) == 0, "\n".join(n.output()[-5000:] for n in nodes)
             check_run(tmp_path, plant)
