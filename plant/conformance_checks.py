@@ -19,6 +19,7 @@ raises for a non-conformant robot, only for misuse.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -29,7 +30,7 @@ import numpy as np
 from musclenet.plant.driver import Driver, LimbDescription, LimbState, RobotDescription
 from musclenet.protocol import codec, keys
 from musclenet.protocol.errors import ProtocolError
-from musclenet.protocol.messages import LimbInfo, PlantInfo, SensorFrame
+from musclenet.protocol.messages import LimbInfo, Message, PlantInfo, SensorFrame
 
 Status = Literal["PASS", "FAIL", "SKIP"]
 
@@ -241,6 +242,20 @@ def pick_muscle(limb: LimbInfo, reference: np.ndarray, step: float) -> int:
     return i
 
 
+def message_diff(sent: Message, back: Message, prefix: str = "") -> list[str]:
+    """The fields in which ``back`` (a decoded copy) differs from ``sent``, each with both values."""
+    out: list[str] = []
+    for f in dataclasses.fields(sent):  # type: ignore[arg-type]
+        a, b = getattr(sent, f.name), getattr(back, f.name)
+        name = f"{prefix}{f.name}"
+        if isinstance(a, tuple) and a and all(isinstance(x, Message) for x in a) and len(a) == len(b):
+            for i, (x, y) in enumerate(zip(a, b, strict=True)):
+                out += message_diff(x, y, f"{name}[{i}].")
+        elif not (np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b):
+            out.append(f"{name}: {a!r} ({type(a).__name__}) came back as {b!r} ({type(b).__name__})")
+    return out
+
+
 # ---- the driver checks ---------------------------------------------------------------------
 DriverFactory = Callable[[], Driver]
 
@@ -354,7 +369,8 @@ def _check_driver(driver: type[Driver] | DriverFactory, options: dict[str, str] 
                              physics_hz=desc.physics_hz, clock="realtime", driver=type(drv).__name__)
             back = codec.decode_as(codec.encode(info), PlantInfo)
             if back != info:
-                issues.append("PlantInfo changes on a wire round trip")
+                changed = "; ".join(message_diff(info, back))
+                issues.append(f"PlantInfo changes on a wire round trip: {changed}")
             issues += plant_info_issues(info)
             if any(not isinstance(lb, LimbDescription) for lb in desc.limbs):
                 issues.append("limbs must be LimbDescription (LimbInfo) instances")

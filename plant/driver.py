@@ -13,12 +13,14 @@ its sensors. All quantities are SI: m, N, rad, s.
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from musclenet.protocol.keys import is_name
 from musclenet.protocol.messages import LimbInfo
 
 FloatArray = npt.NDArray[np.float64]
@@ -37,15 +39,57 @@ class DisturbanceNotSupported(DriverError):
 LimbDescription = LimbInfo
 
 
+def steps_per_tick(control_hz: float, physics_hz: float, rel_tol: float = 1e-6) -> int:
+    """Physics steps per control tick: ``physics_hz / control_hz``, which must be a whole number.
+
+    Like dm_control's ``compute_n_steps``: a ratio that is not an integer (e.g. 2000 / 300)
+    or below 1 (100 / 500: no step at all per tick) raises ``ValueError`` saying so.
+    """
+    if not (math.isfinite(control_hz) and math.isfinite(physics_hz)) or control_hz <= 0 or physics_hz <= 0:
+        raise ValueError(f"rates must be finite and > 0 Hz, got control_hz={control_hz!r}, "
+                         f"physics_hz={physics_hz!r}")
+    ratio = physics_hz / control_hz
+    n = round(ratio)
+    if n < 1 or abs(ratio - n) > rel_tol * ratio:
+        raise ValueError(f"physics_hz ({physics_hz:g}) must be a whole multiple (>= 1) of control_hz "
+                         f"({control_hz:g}); the ratio is {ratio:.6g}. Use e.g. --physics-hz "
+                         f"{max(1, math.ceil(ratio - rel_tol)) * control_hz:g}")
+    return n
+
+
 @dataclass(frozen=True)
 class RobotDescription:
-    """What a driver drives: its limbs and the rates it was built for."""
+    """What a driver drives: its limbs and the rates it was built for.
+
+    ``robot``: the robot's name, a key segment (lowercase letters, digits, ``_``, ``-``). The
+    plant serves the robot under its ``--robot`` key segment and warns when it differs from
+    this name. ``limbs``: one ``LimbDescription`` per independently reflexing limb (a list is
+    accepted). ``control_hz``: read/write ticks per second. ``physics_hz``: simulation steps
+    per second, a whole multiple of ``control_hz`` (hardware: equal to it). ``extra``: free
+    information (e.g. the seed), not sent on the wire. Construction checks all of this and
+    raises ``ValueError``/``TypeError`` naming the field.
+    """
 
     robot: str
     limbs: tuple[LimbDescription, ...]
     control_hz: float  # rate of read/write ticks
     physics_hz: float  # simulation step rate (equal to control_hz for hardware)
     extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not is_name(self.robot):
+            raise ValueError(f"RobotDescription.robot {self.robot!r} must be a key segment: 1-63 "
+                             "lowercase letters, digits, '_' or '-'")
+        if isinstance(self.limbs, LimbDescription):
+            raise TypeError("RobotDescription.limbs must be a sequence of LimbDescription, not one")
+        object.__setattr__(self, "limbs", tuple(self.limbs))
+        for i, limb in enumerate(self.limbs):
+            if not isinstance(limb, LimbDescription):
+                raise TypeError(f"RobotDescription.limbs[{i}] is a {type(limb).__name__}, not a "
+                                "LimbDescription (musclenet.plant.driver.LimbDescription)")
+        if not self.limbs:
+            raise ValueError("RobotDescription.limbs is empty: describe at least one limb")
+        steps_per_tick(self.control_hz, self.physics_hz)
 
     def limb(self, name: str) -> LimbDescription:
         for limb in self.limbs:

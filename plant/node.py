@@ -29,7 +29,7 @@ from musclenet.nodes.loop_monitor import LoopMonitor
 from musclenet.nodes.runtime import ChannelInbox, Inbox, NodeRuntime, Received
 from musclenet.plant.controllers import ControllerRegistry
 from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription
-from musclenet.plant.drivers import DriverSpecError, make_driver, parse_sets
+from musclenet.plant.drivers import BUILTIN, DriverSpecError, make_driver, parse_sets
 from musclenet.plant.safety import CommandGate, CommandRejected
 from musclenet.protocol import keys
 from musclenet.protocol.messages import (
@@ -521,7 +521,9 @@ class Plant:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--driver", default="mujoco",
-                        help="driver: 'mujoco' (default), 'mock', or 'package.module:Class'")
+                        help="driver: a built-in (" + ", ".join(BUILTIN) + "; default mujoco) or "
+                             "'package.module:Class' (installed, or found in the working directory); "
+                             "see docs/drivers.md")
     parser.add_argument("--clock", choices=CLOCKS, default="realtime",
                         help="realtime: paced to the wall clock; lockstep: step when every "
                              "registered controller answered the tick (default: realtime)")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
 from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar
 
@@ -380,6 +381,19 @@ class PostureTarget(Message):
             raise SchemaError(f"feedback must be -1, 0 or 1, got {self.feedback}")
 
 
+def _tuple_of(msg: Message, name: str, kind: type, convert: Any) -> tuple:
+    """Field ``name`` of ``msg`` as a tuple of ``convert(x)``, every entry an instance of ``kind``
+    (numpy scalars included; bools are refused where numbers are expected)."""
+    value = getattr(msg, name)
+    if isinstance(value, (str, bytes)):
+        raise SchemaError(f"{msg.TYPE}.{name} must be a sequence, not a single {type(value).__name__}")
+    items = tuple(value)
+    bad = [x for x in items if not isinstance(x, kind) or (kind is not str and isinstance(x, bool))]
+    if bad:
+        raise SchemaError(f"{msg.TYPE}.{name} entries must be {convert.__name__}, got {bad[0]!r}")
+    return tuple(convert(x) for x in items)
+
+
 @dataclass(frozen=True, eq=False)
 class LimbInfo(Message):
     """One independently reflexing limb: its muscles, joints and their limits.
@@ -405,10 +419,16 @@ class LimbInfo(Message):
     spring_f0: float = wire("float", 0.0)  # N, same law
 
     def __post_init__(self) -> None:
+        # sequences given as lists (or numpy arrays) become tuples, as the decoder builds them,
+        # so a description equals its own wire round trip
+        for name in ("muscle_names", "joint_names"):
+            object.__setattr__(self, name, _tuple_of(self, name, str, str))
         n, m = len(self.muscle_names), len(self.joint_names)
+        object.__setattr__(self, "muscle_numbers", _tuple_of(self, "muscle_numbers", numbers.Integral, int))
+        for name in ("length_min", "length_max", "joint_lower", "joint_upper"):
+            object.__setattr__(self, name, _tuple_of(self, name, numbers.Real, float))
         for name, expected in (("muscle_numbers", n), ("length_min", n), ("length_max", n),
                                ("joint_lower", m), ("joint_upper", m)):
-            object.__setattr__(self, name, tuple(getattr(self, name)))
             if len(getattr(self, name)) != expected:
                 raise ArrayLengthError(
                     f"LimbInfo.{name} has {len(getattr(self, name))} entries, expected {expected}")

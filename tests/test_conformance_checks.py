@@ -69,7 +69,7 @@ def test_a_driver_with_a_bad_description_stops_at_describe() -> None:
             return type(d)(robot="Bad Robot", limbs=d.limbs, control_hz=d.control_hz, physics_hz=d.physics_hz)
 
     results = check_driver(Uppercase)
-    assert results[0].status == "FAIL" and "PlantInfo" in results[0].detail
+    assert results[0].status == "FAIL" and "RobotDescription.robot 'Bad Robot'" in results[0].detail
     assert all(r.status == "SKIP" for r in results[1:])
     with pytest.raises(AssertionError, match="conformance failed"):
         assert_passed(results)
