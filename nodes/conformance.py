@@ -48,6 +48,14 @@ NODE_KIND = "conformance"
 NODE_NAME = "conformance"
 
 
+#: The watchdog assumed for a plant that does not tell (PlantInfo.watchdog_s = 0): `plant`'s default.
+DEFAULT_WATCHDOG_S = 0.1
+
+
+class ProbeArgumentError(ValueError):
+    """The probe was asked for something this plant does not have (e.g. a ``--limb`` it lacks)."""
+
+
 @dataclass(frozen=True)
 class ProbeConfig:
     """What the probe does and how much slack it gives (seconds are wall time)."""
@@ -59,7 +67,9 @@ class ProbeConfig:
     rate_tolerance: float = 0.05  # fraction of control_hz
     step_m: float = 0.005  # how far to shorten one muscle
     settle_s: float = 0.3  # sim seconds to let the robot respond after the reference arrived
-    watchdog_s: float = 0.1  # the plant's --watchdog
+    #: the plant's --watchdog; None: take PlantInfo.watchdog_s (DEFAULT_WATCHDOG_S if the plant
+    #: does not tell). check_plant_process passes it to the plant it starts.
+    watchdog_s: float | None = None
     margin_s: float = 0.25  # extra time allowed for the watchdog_hold event
     pause_s: float = 0.2  # lockstep: how long to withhold an answer (must be < the plant's deadline)
 
@@ -94,6 +104,7 @@ class Probe:
         self._token: zenoh.LivelinessToken | None = None
         self._queryable: zenoh.Queryable | None = None
         self.registered_after: float | None = None  # lockstep: s from token to the plant's node_up
+        self.watchdog_s = cfg.watchdog_s or DEFAULT_WATCHDOG_S  # set from PlantInfo by plant_info
 
     # -- plumbing ---------------------------------------------------------------------------
     def _take_events(self) -> None:
@@ -176,7 +187,7 @@ class Probe:
         steps: list[tuple[tuple[str, ...], Callable[[], list[CheckResult]]]] = [
             (("plant_info",), self.check_plant_info),
             (("liveliness",), self.check_liveliness),
-            (("frame_shape", "seq_time", "frame_rate"), self.check_frames),
+            (("frame_shape", "seq_time", "plausible_values", "frame_rate"), self.check_frames),
             (("lockstep",), self.check_lockstep),
             (("command_applied", "command_response"), self.check_command),
             (("invalid_commands",), self.check_invalid),
@@ -192,6 +203,8 @@ class Probe:
                     continue
                 try:
                     got = step()
+                except ProbeArgumentError:
+                    raise  # the probe's own argument, not the plant, is wrong
                 except Exception as exc:  # noqa: BLE001 - one broken check must not hide the others
                     got = [failed(n, f"probe error: {type(exc).__name__}: {exc}") for n in names]
                 self.results += [skipped(r.name, "--skip") if r.name in self.cfg.skip else r for r in got]
@@ -208,23 +221,61 @@ class Probe:
             if not payloads:
                 time.sleep(0.1)
         if not payloads:
-            return [failed("plant_info", f"no reply on {key} within {self.cfg.wait_s:g} s")]
+            return [failed("plant_info", f"no reply on {key} within {self.cfg.wait_s:g} s; "
+                                         + self._other_plants())]
         try:
             info = decode_as(payloads[0], PlantInfo)
         except ProtocolError as exc:
             return [failed("plant_info", f"reply on {key} is not a valid PlantInfo: {exc}")]
-        issues = cc.plant_info_issues(info)
+        issues = cc.plant_info_issues(info, robot=self.rt.opts.robot)
         if len(payloads) > 1:
             issues.append(f"{len(payloads)} replies (more than one plant on this robot?)")
-        if self.cfg.limb is not None and self.cfg.limb not in [lb.name for lb in info.limbs]:
-            issues.append(f"--limb {self.cfg.limb!r} is not one of {[lb.name for lb in info.limbs]}")
         if issues:
             return [cc.from_issues("plant_info", issues, "")]
+        names = [lb.name for lb in info.limbs]
+        if self.cfg.limb is not None and self.cfg.limb not in names:
+            raise ProbeArgumentError(f"--limb {self.cfg.limb!r} is not a limb of this plant; it has {names}")
+        self._check_timing_arguments(info)
         self.info = info
         self.limb = info.limb(self.cfg.limb) if self.cfg.limb else info.limbs[0]
         limbs = ", ".join(f"{lb.name} ({lb.n_muscles}m/{lb.n_joints}j)" for lb in info.limbs)
         return [passed("plant_info", f"{info.robot} [{info.driver or '?'}] {info.clock} "
                                      f"{info.control_hz:g} Hz: {limbs}")]
+
+    def _check_timing_arguments(self, info: PlantInfo) -> None:
+        """Take the plant's watchdog from its PlantInfo; refuse probe settings that contradict it."""
+        told, asked = info.watchdog_s, self.cfg.watchdog_s
+        if asked is not None and told > 0 and abs(asked - told) > 1e-9:
+            raise ProbeArgumentError(f"--watchdog {asked:g} s, but the plant says its watchdog is {told:g} s "
+                                     "(PlantInfo.watchdog_s): drop --watchdog or pass the plant's")
+        self.watchdog_s = asked if asked is not None else (told or DEFAULT_WATCHDOG_S)
+        if info.clock == "lockstep" and 0 < info.deadline_s <= self.cfg.pause_s \
+                and "lockstep" not in self.cfg.skip:
+            raise ProbeArgumentError(f"--pause {self.cfg.pause_s:g} s is not below the plant's lockstep "
+                                     f"deadline {info.deadline_s:g} s (PlantInfo.deadline_s): the plant "
+                                     "would stop waiting; use a shorter --pause")
+
+    def _other_plants(self) -> str:
+        """Where plants do answer (any robot under this root), as advice for a probe that found none."""
+        root, robot = self.rt.opts.root, self.rt.opts.robot
+        assert self.rt.session is not None
+        found: list[str] = []
+        with contextlib.suppress(zenoh.ZError):
+            for reply in self.rt.session.get(f"{root}/*/{keys.PLANT}/{keys.INFO}", timeout=1.0):
+                if reply.ok is None:
+                    continue
+                key = str(reply.ok.key_expr)
+                try:
+                    told = decode_as(reply.ok.payload.to_bytes(), PlantInfo).robot
+                except ProtocolError:
+                    told = "?"
+                found.append(f"{key} (PlantInfo.robot {told!r})")
+        if found:
+            segment = found[0].split("/")[1]
+            return (f"but a plant answers on {', '.join(found)}: run the probe (and every node) with "
+                    f"--robot {segment}, or start the plant with --robot {robot}")
+        return (f"no plant answers under {root}/*/{keys.PLANT}/{keys.INFO} either: is it running, "
+                "reachable at --connect, and under the same --root?")
 
     def check_liveliness(self) -> list[CheckResult]:
         assert self.rt.session is not None
@@ -270,6 +321,10 @@ class Probe:
         for name, fs in by_limb.items():
             seq += [f"{name}: {x}" for x in cc.seq_time_issues([f.msg for f in fs], info.control_hz)]
         out.append(cc.from_issues("seq_time", seq, "consecutive seq, t = seq / control_hz"))
+        out.append(cc.states_plausibility("plausible_values", (
+            (info.limb(name), f.msg) for name, fs in by_limb.items() for f in fs
+            if f.msg.tension.shape == (info.limb(name).n_muscles,)
+            and f.msg.joint_angle.shape == (info.limb(name).n_joints,))))
         if info.clock == "lockstep":
             out.append(skipped("frame_rate", "lockstep: paced by controllers, not the wall clock"))
         else:
@@ -478,7 +533,7 @@ class Probe:
         t_answered = self.answered_seq / self.info.control_hz
         if lockstep:
             self._unregister()  # the plant stops waiting for us and runs on without commands
-        limit = self.cfg.watchdog_s + self.cfg.margin_s
+        limit = self.watchdog_s + self.cfg.margin_s
         frames, hold = self._wait_event(t0, "watchdog_hold", limit + 1.0, answer=False, limb=name)
         issues = [f"watchdog_hold while commanding (t = {early[0][1].t:.3f} s)"] if early else []
         if hold is None:
@@ -486,7 +541,7 @@ class Probe:
                                        "command" + (f"; {issues[0]}" if issues else ""))]
         latency = hold[0] - t0
         sim_delay = hold[1].t - t_answered
-        lo = 0.5 * self.cfg.watchdog_s
+        lo = 0.5 * self.watchdog_s
         # a lockstep plant may run its watchdog on sim time (it free-runs once we unregister)
         delays = (latency, sim_delay) if lockstep else (latency,)
         if not any(lo <= d <= limit for d in delays):
@@ -513,7 +568,10 @@ class Probe:
 
 
 def run_checks(opts: NetworkOptions, cfg: ProbeConfig | None = None) -> list[CheckResult]:
-    """Run every network check against the plant reachable through ``opts``."""
+    """Run every network check against the plant reachable through ``opts``.
+
+    Raises ``ProbeArgumentError`` when ``cfg`` asks for something the plant lacks (``limb``).
+    """
     with NodeRuntime(opts, NODE_KIND, NODE_NAME) as rt:
         return Probe(rt, cfg or ProbeConfig()).run()
 
@@ -550,7 +608,7 @@ def check_plant_process(run: PlantRun, cfg: ProbeConfig | None = None,
     cfg = cfg or ProbeConfig(wait_s=30.0)
     port = free_port()
     argv = [sys.executable, "-m", "musclenet.nodes.cli", "plant", "--driver", run.driver,
-            "--clock", run.clock, "--watchdog", str(cfg.watchdog_s), "--mode", "peer",
+            "--clock", run.clock, "--watchdog", str(cfg.watchdog_s or DEFAULT_WATCHDOG_S), "--mode", "peer",
             "--listen", f"tcp/127.0.0.1:{port}", "--robot", run.robot]
     for k, v in run.options.items():
         argv += ["--set", f"{k}={v}"]
@@ -607,8 +665,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"m to shorten one muscle in the command checks (default {d.step_m:g})")
     parser.add_argument("--settle", type=float, default=d.settle_s,
                         help=f"sim seconds for the robot to respond (default {d.settle_s:g})")
-    parser.add_argument("--watchdog", type=float, default=d.watchdog_s,
-                        help=f"the plant's --watchdog in s (default {d.watchdog_s:g})")
+    parser.add_argument("--watchdog", type=float, default=None,
+                        help="the plant's --watchdog in s (default: what its PlantInfo.watchdog_s says, "
+                             f"{DEFAULT_WATCHDOG_S:g} s if it does not tell)")
     parser.add_argument("--margin", type=float, default=d.margin_s,
                         help=f"extra s allowed for watchdog_hold (default {d.margin_s:g})")
     parser.add_argument("--pause", type=float, default=d.pause_s,
@@ -629,6 +688,10 @@ def run(args: argparse.Namespace) -> int:
             return 2
     opts = network_options(args)
     print(f"[conformance] checking the plant of {opts.root}/{opts.robot}", flush=True)
-    results = run_checks(opts, cfg)
+    try:
+        results = run_checks(opts, cfg)
+    except ProbeArgumentError as exc:
+        print(f"musclenet conformance: {exc}", flush=True)
+        return 2
     print(cc.format_table(results), flush=True)
     return 1 if any(r.status == "FAIL" for r in results) else 0

@@ -27,7 +27,8 @@ from typing import Literal
 
 import numpy as np
 
-from musclenet.plant.driver import Driver, LimbDescription, LimbState, RobotDescription
+from musclenet.plant.driver import Driver, LimbDescription, LimbState, RobotDescription, steps_per_tick
+from musclenet.plant.plausibility import readings_issues
 from musclenet.protocol import codec, keys
 from musclenet.protocol.errors import ProtocolError
 from musclenet.protocol.messages import LimbInfo, Message, PlantInfo, SensorFrame
@@ -41,6 +42,8 @@ NETWORK_CHECKS: dict[str, str] = {
     "liveliness": "token {root}/{robot}/alive/plant/plant is declared",
     "frame_shape": "every limb publishes SensorFrames whose arrays match its LimbInfo",
     "seq_time": "per limb seq rises by 1 each tick and t = seq / control_hz",
+    "plausible_values": "frames are plausible for the LimbInfo: lengths in m near the declared range, "
+                        "tensions in [0, max_tension] N, joint angles within the limits (rad)",
     "frame_rate": "realtime: frames arrive at control_hz within tolerance",
     "lockstep": "lockstep: the plant waits for a registered controller and steps once per answer",
     "command_applied": "a valid reference change on one muscle shows in ref_length, slew-limited",
@@ -55,6 +58,8 @@ DRIVER_CHECKS: dict[str, str] = {
     "lifecycle": "configure() and activate() succeed",
     "initial_write": "write(0, 0, {}) returns every limb's reference, n values within the limits",
     "read_shapes": "read() returns every limb with n tensions, n lengths, m joint angles, all finite",
+    "plausible_values": "reads are plausible for the description: lengths in m near the declared range, "
+                        "tensions in [0, max_tension] N, joint angles within the limits (rad)",
     "bad_write_refused": "a wrong-shape write raises DriverError/ValueError and changes nothing",
     "command_response": "a shortened reference on one muscle lowers its length or raises its tension",
     "missing_limb_keeps": "write() without a limb keeps that limb's reference",
@@ -119,9 +124,16 @@ def assert_passed(results: Sequence[CheckResult]) -> None:
 
 
 # ---- verdicts on what a network probe saw ------------------------------------------------
-def plant_info_issues(info: PlantInfo) -> list[str]:
-    """What is wrong with a decoded PlantInfo beyond what its constructor already refuses."""
+def plant_info_issues(info: PlantInfo, robot: str | None = None) -> list[str]:
+    """What is wrong with a decoded PlantInfo beyond what its constructor already refuses.
+
+    ``robot``: the robot segment of the key the info answered on; ``info.robot`` must equal it
+    (nodes find a robot by that segment, so a plant reports the one it serves under).
+    """
     issues: list[str] = []
+    if robot is not None and info.robot != robot:
+        issues.append(f"PlantInfo.robot is {info.robot!r} but the plant answers under robot {robot!r}: "
+                      f"PlantInfo.robot must be the robot segment of the plant's keys ({robot!r})")
     if not info.limbs:
         issues.append("no limbs")
     names = [lb.name for lb in info.limbs]
@@ -129,8 +141,10 @@ def plant_info_issues(info: PlantInfo) -> list[str]:
         issues.append(f"duplicate limb names {names}")
     for limb in info.limbs:
         issues += [f"{limb.name}: {x}" for x in limb_issues(limb)]
-    if info.physics_hz < info.control_hz:
-        issues.append(f"physics_hz {info.physics_hz:g} < control_hz {info.control_hz:g}")
+    try:
+        steps_per_tick(info.control_hz, info.physics_hz)
+    except ValueError as exc:
+        issues.append(str(exc))
     return issues
 
 
@@ -172,6 +186,15 @@ def frame_issues(key: str, frame: SensorFrame, limb: LimbInfo, tol: float = 1e-9
         issues.append(f"seq {frame.seq}: ref_length[{i}] = {frame.ref_length[i]:.4f} m outside the limb's "
                       f"[{lo[i]:.4f}, {hi[i]:.4f}]")
     return issues
+
+
+def states_plausibility(name: str, readings: Iterable[tuple[LimbInfo, object]]) -> CheckResult:
+    """``plausibility.readings_issues`` as a check result (readings: (limb, LimbState or SensorFrame))."""
+    issues, n, limbs = readings_issues(readings)
+    if n == 0:
+        return failed(name, "no readings to judge")
+    return from_issues(name, issues, f"{n} readings of {', '.join(limbs)}: metres, newtons and "
+                                     "radians within the description")
 
 
 def seq_time_issues(frames: Sequence[SensorFrame], control_hz: float) -> list[str]:
@@ -404,14 +427,18 @@ def _check_driver(driver: type[Driver] | DriverFactory, options: dict[str, str] 
     refs = {name: np.asarray(r, dtype=np.float64).copy() for name, r in refs0.items()}
 
     issues = _state_issues(first, desc)
+    reads = [first]
     try:
         for _ in range(5):
-            issues += _state_issues(run.tick({}), desc)
+            reads.append(run.tick({}))
+            issues += _state_issues(reads[-1], desc)
     except Exception as exc:  # noqa: BLE001
         issues.append(f"read/write raised {exc!r}")
     results.append(from_issues("read_shapes", issues, "6 reads, shapes and values fine"))
     if issues:
         return rest("needs valid reads")
+    results.append(states_plausibility("plausible_values", (
+        (lb_, states[lb_.name]) for states in reads for lb_ in desc.limbs)))
 
     lb = desc.limb(limb) if limb else desc.limbs[0]
     bad = np.append(refs[lb.name], refs[lb.name][:1])

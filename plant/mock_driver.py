@@ -61,7 +61,7 @@ class MockDriver(DescribedDriver):
         n = len(self.table.muscles)
         joints = mjcf_gen.SHOULDER_JOINTS + (mjcf_gen.ELBOW_P, mjcf_gen.ELBOW_Y)
         self._desc = RobotDescription(
-            robot="musashi_arms_mock",
+            robot="musashi",  # stands in for the MuJoCo Musashi; PlantInfo.driver tells them apart
             limbs=tuple(
                 LimbDescription(
                     name=limb,

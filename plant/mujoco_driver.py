@@ -28,6 +28,7 @@ from musclenet.plant.driver import (
     LimbDescription,
     LimbState,
     RobotDescription,
+    steps_per_tick,
 )
 from musclenet.plant.elastic import ElasticElement
 from musclenet.plant.motor import MotorBank, MotorParams
@@ -74,8 +75,7 @@ class MujocoConfig:
     xml_path: str = str(XML_PATH)
 
     def __post_init__(self) -> None:
-        if self.physics_hz <= 0 or self.control_hz <= 0 or self.physics_hz < self.control_hz:
-            raise ValueError("need physics_hz >= control_hz > 0")
+        steps_per_tick(self.control_hz, self.physics_hz)  # a whole number of steps per tick
         if not 0 < self.motor_hz <= self.physics_hz:
             raise ValueError("need 0 < motor_hz <= physics_hz")
         for limb, q in self.initial_posture.items():
@@ -227,7 +227,7 @@ class MujocoDriver(Driver):
                 spring_f0=self.elastic.f0,
             ))
         return RobotDescription(
-            robot="musashi_arms_sim",
+            robot="musashi",  # served as --robot musashi by default (same name: no warning)
             limbs=tuple(limbs),
             control_hz=self.cfg.control_hz,
             physics_hz=self.cfg.physics_hz,

@@ -28,7 +28,7 @@ import numpy as np
 from musclenet.nodes.loop_monitor import LoopMonitor
 from musclenet.nodes.runtime import ChannelInbox, Inbox, NodeRuntime, Received
 from musclenet.plant.controllers import ControllerRegistry
-from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription
+from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription, steps_per_tick
 from musclenet.plant.drivers import BUILTIN, DriverSpecError, make_driver, parse_sets
 from musclenet.plant.safety import CommandGate, CommandRejected
 from musclenet.protocol import keys
@@ -151,9 +151,41 @@ class Plant:
         self.monitor: LoopMonitor | None = None
 
     def info(self) -> PlantInfo:
-        return PlantInfo(robot=self.desc.robot, limbs=self.desc.limbs, control_hz=self.desc.control_hz,
-                         physics_hz=self.desc.physics_hz, clock=self.cfg.clock,
-                         driver=type(self.driver).__name__)
+        """``robot`` is the key segment served under (``--robot``); the driver's own name for the
+        robot, when different, is in ``driver``."""
+        driver = type(self.driver).__name__
+        if self.desc.robot != self.rt.opts.robot:
+            driver += f" (robot {self.desc.robot})"
+        lockstep = self.cfg.clock == "lockstep"
+        return PlantInfo(robot=self.rt.opts.robot, limbs=self.desc.limbs, control_hz=self.desc.control_hz,
+                         physics_hz=self.desc.physics_hz, clock=self.cfg.clock, driver=driver,
+                         watchdog_s=self.cfg.watchdog_s, deadline_s=self.cfg.deadline_s if lockstep else 0.0)
+
+    def _announce_keys(self) -> None:
+        """Say where the robot is served, and warn when that is not the driver's name for it."""
+        prefix = f"{self.rt.opts.root}/{self.rt.opts.robot}"
+        print(f"[plant] serving {type(self.driver).__name__} under {prefix}/ (info: {prefix}/{keys.PLANT}/"
+              f"{keys.INFO}; other nodes need --robot {self.rt.opts.robot})", flush=True)
+        if self.desc.robot != self.rt.opts.robot:
+            print(f"[plant] warning: the driver calls its robot {self.desc.robot!r}, but it is served as "
+                  f"{self.rt.opts.robot!r} (--robot): start the other nodes and `musclenet conformance` "
+                  f"with --robot {self.rt.opts.robot}, or this plant with --robot {self.desc.robot}",
+                  flush=True)
+
+    def _wait_for_first_controller(self) -> bool:
+        """Lockstep without ``--wait-for``: idle until a controller registers (tick 0 waits for it).
+
+        Without one a lockstep plant would step as fast as it can, a full core for nothing.
+        Returns False if stopped while waiting. Polls the registry every 50 ms.
+        """
+        print("[plant] lockstep: waiting for a first controller (a node whose info answers "
+              "command:<limb> or base:<limb>) before tick 0", flush=True)
+        while not self.rt.stop:
+            self._poll_registry()
+            if self._owed(0):
+                return True
+            self.rt.stop.wait(0.05)
+        return False
 
     # -- setup ------------------------------------------------------------------------------
     def _setup(self, first: dict[str, np.ndarray]) -> None:
@@ -415,10 +447,14 @@ class Plant:
             self._setup({name: refs0.get(name, np.asarray(self.desc.limb(name).length_max)) for name in
                          (lb.name for lb in self.desc.limbs)})
             self.rt.announce()
+            self._announce_keys()
             if not self._wait_for_nodes():
                 return 0 if self.rt.stop else 1  # stopped while waiting is a clean stop
+            if lockstep and not self.cfg.wait_for and not self._wait_for_first_controller():
+                return 0
             print(f"[plant] running {self.cfg.clock} at {self.desc.control_hz:g} Hz control, "
-                  f"{self.desc.physics_hz:g} Hz physics, limbs {list(self.limbs)}", flush=True)
+                  f"{self.desc.physics_hz:g} Hz physics, limbs {list(self.limbs)} on "
+                  f"{self.rt.opts.root}/{self.rt.opts.robot}", flush=True)
             seq, states = 0, first
             wall0 = time.monotonic()
             cpu0 = time.process_time()
@@ -564,6 +600,8 @@ def run(args: argparse.Namespace) -> int:
         if getattr(args, name) is not None:
             options[name] = str(getattr(args, name))
     try:
+        if args.control_hz is not None and args.physics_hz is not None:
+            steps_per_tick(args.control_hz, args.physics_hz)  # refuse e.g. 100 Hz physics for 500 Hz ticks
         driver = make_driver(args.driver, options)
     except (DriverSpecError, ValueError, DriverError) as exc:
         print(f"musclenet plant: {exc}", flush=True)

@@ -257,7 +257,7 @@ def _description(rec: Recording, how: str) -> RobotDescription:
                               f"{lb.joint_angle.shape[1]} joints, describe={how!r} has {limb.n_muscles} "
                               f"and {limb.n_joints}")
         limbs.append(limb)
-    return RobotDescription(robot=f"{source.robot}_replay"[:63], limbs=tuple(limbs),
+    return RobotDescription(robot=source.robot, limbs=tuple(limbs),  # it stands in for that robot
                             control_hz=rec.control_hz, physics_hz=rec.control_hz,
                             extra={"described_by": how})
 

@@ -25,7 +25,7 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Schema version spoken by this code: (major, minor). A different major is refused; a
 #: newer minor is accepted and its unknown fields are ignored.
-SCHEMA_VERSION: tuple[int, int] = (1, 1)
+SCHEMA_VERSION: tuple[int, int] = (1, 2)
 
 REFLEX_KINDS = ("stretch", "golgi", "reciprocal")
 TRIGGERS = ("tension", "velocity")
@@ -462,7 +462,12 @@ class LimbInfo(Message):
 
 @dataclass(frozen=True, eq=False)
 class PlantInfo(Message):
-    """Answer of the plant's ``info`` queryable: the robot, its rates, and the clock mode."""
+    """Answer of the plant's ``info`` queryable: the robot, its rates, and the clock mode.
+
+    ``robot`` is the robot segment of the keys the plant serves under. ``watchdog_s`` and
+    ``deadline_s`` (1.2) tell a probe the plant's watchdog and lockstep deadline; 0 means
+    "not told" (a 1.0/1.1 plant).
+    """
 
     TYPE: ClassVar[str] = "PlantInfo"
     robot: str = wire("name")
@@ -472,6 +477,8 @@ class PlantInfo(Message):
     clock: str = wire("name", "realtime")
     driver: str = wire("str", "")
     units: dict[str, str] = wire("dict[str,str]", None)
+    watchdog_s: float = wire("float", 0.0)  # s, commands older than this hold the limb; 0: not told
+    deadline_s: float = wire("float", 0.0)  # s, lockstep: longest wait for a tick's answers; 0: not told
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "limbs", tuple(self.limbs))
@@ -479,6 +486,9 @@ class PlantInfo(Message):
                                                                "angle": "rad", "time": "s"}))
         if self.control_hz <= 0 or self.physics_hz <= 0:
             raise SchemaError("rates must be > 0 Hz")
+        for name in ("watchdog_s", "deadline_s"):
+            _finite(getattr(self, name), name)
+        self._nonneg("watchdog_s", "deadline_s")
         if self.clock not in CLOCKS:
             raise SchemaError(f"PlantInfo.clock must be one of {CLOCKS}, not {self.clock!r}")
 

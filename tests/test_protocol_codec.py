@@ -124,7 +124,7 @@ def test_sensor_frame_layout_is_as_documented() -> None:
     assert list(body) == ["type", "v", "limb", "seq", "t", "stamp_ns", "tension", "length",
                           "joint_angle", "ref_length", "base_seq"]
     assert body["type"] == "SensorFrame"
-    assert body["v"] == [1, 1] == list(SCHEMA_VERSION)
+    assert body["v"] == [1, 2] == list(SCHEMA_VERSION)
     assert body["tension"] == f8(20.0, 35.5, -1.25)
     assert body["length"] == f8(0.25, 0.3125, 0.2)
     assert body["joint_angle"] == f8(0.5, -0.125)
@@ -453,6 +453,18 @@ def test_missing_field_inside_nested_limb_info() -> None:
     del body["limbs"][1]["max_tension"]
     with pytest.raises(SchemaError, match="LimbInfo: required field 'max_tension'"):
         decode(pack(body))
+
+
+def test_a_1_1_plant_info_decodes_with_the_1_2_fields_unknown() -> None:
+    """PlantInfo.watchdog_s / deadline_s came in 1.2; a 1.1 plant's info decodes them as 0 (not told)."""
+    body = ref_body("PlantInfo")
+    assert (body["watchdog_s"], body["deadline_s"]) == (0.25, 1.5)
+    del body["watchdog_s"], body["deadline_s"]
+    body["v"] = [1, 1]
+    info = decode_as(pack(body), PlantInfo)
+    assert (info.watchdog_s, info.deadline_s) == (0.0, 0.0) and info.robot == "musashi"
+    with pytest.raises(SchemaError, match="watchdog_s must be >= 0"):
+        decode(pack({**ref_body("PlantInfo"), "watchdog_s": -0.1}))
 
 
 def test_required_fields_are_the_documented_ones() -> None:

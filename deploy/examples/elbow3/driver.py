@@ -28,6 +28,7 @@ from musclenet.plant.driver import (
     LimbDescription,
     LimbState,
     RobotDescription,
+    steps_per_tick,
 )
 
 LIMB = "elbow"
@@ -61,8 +62,7 @@ class Elbow3Driver(Driver):
 
     def __init__(self, config: Elbow3Config | None = None) -> None:
         self.cfg = cfg = config or Elbow3Config()
-        if cfg.physics_hz < cfg.control_hz or cfg.control_hz <= 0:
-            raise ValueError("need physics_hz >= control_hz > 0")
+        steps_per_tick(cfg.control_hz, cfg.physics_hz)  # ValueError unless a whole number >= 1
         paths = [REST_LENGTHS - MOMENT_ARMS * q for q in Q_RANGE]
         lo = np.minimum(*paths) - cfg.max_tension / cfg.stiffness - 0.01
         hi = np.maximum(*paths) + 0.02
