@@ -221,7 +221,7 @@ class Probe:
             if not payloads:
                 time.sleep(0.1)
         if not payloads:
-            return [failed("plant_info", f"no reply on {key} within {self.cfg.wait_s:g} s; "
+            return [failed("plant_info", f"no reply on {key} within {self.cfg.wait_s:g} s, "
                                          + self._other_plants())]
         try:
             info = decode_as(payloads[0], PlantInfo)
@@ -264,16 +264,16 @@ class Probe:
             for reply in self.rt.session.get(f"{root}/*/{keys.PLANT}/{keys.INFO}", timeout=1.0):
                 if reply.ok is None:
                     continue
-                key = str(reply.ok.key_expr)
-                try:
-                    told = decode_as(reply.ok.payload.to_bytes(), PlantInfo).robot
-                except ProtocolError:
-                    told = "?"
-                found.append(f"{key} (PlantInfo.robot {told!r})")
+                segment = str(reply.ok.key_expr).split("/")[1]
+                if "*" in segment:  # replied on the query's own key: trust what the info says
+                    with contextlib.suppress(ProtocolError):
+                        segment = decode_as(reply.ok.payload.to_bytes(), PlantInfo).robot
+                if keys.is_name(segment) and segment not in found:
+                    found.append(segment)
         if found:
-            segment = found[0].split("/")[1]
-            return (f"but a plant answers on {', '.join(found)}: run the probe (and every node) with "
-                    f"--robot {segment}, or start the plant with --robot {robot}")
+            where = ", ".join(repr(r) for r in found)
+            return (f"but a plant answers under robot {where} ({root}/{found[0]}/{keys.PLANT}/{keys.INFO}): "
+                    f"use --robot {found[0]} (or start the plant with --robot {robot})")
         return (f"no plant answers under {root}/*/{keys.PLANT}/{keys.INFO} either: is it running, "
                 "reachable at --connect, and under the same --root?")
 
