@@ -292,7 +292,7 @@ class Probe:
         assert self.info is not None and self.limb is not None
         info = self.info
         lockstep = info.clock == "lockstep"
-        if lockstep:  # a free-running lockstep plant floods; pace it by answering as a controller
+        if lockstep:  # a lockstep plant steps once per answer: register and answer as a controller
             self._start_commanding()
         else:
             self._frames(0.0)  # start the window fresh: frames queued while querying may be a backlog
@@ -366,10 +366,11 @@ class Probe:
         self.pump(0.1)
 
     def _register_and_catch_up(self) -> Frame | None:
-        """Lockstep: register, then skip the frames of the free-running plant up to the tick it waits on.
+        """Lockstep: register, then skip the frames of the plant up to the tick it waits on.
 
-        Without controllers a lockstep plant runs as fast as it can; once it has registered us
-        it stops after publishing the tick it waits for. Frames are skipped undecoded until
+        A lockstep plant without controllers idles before tick 0 (``musclenet plant``) or, if
+        it already ran or is another implementation, may run as fast as it can; once it has
+        registered us it stops after publishing the tick it waits for. Frames are skipped undecoded until
         none came for 50 ms (or 3 s passed); the newest of our limb is that tick.
         """
         assert self.limb is not None

@@ -14,6 +14,10 @@ process disappears (liveliness) is held at once (``controller_lost``). A limb th
 ``--miss-limit`` lockstep deadlines in a row is no longer waited for (``unresponsive``).
 ``--on-unresponsive`` says what then happens to the run: ``continue`` (default; event
 ``run_continues``) or ``stop`` (event ``run_stopping``, exit code 3).
+
+A lockstep plant starts ticking once the ``--wait-for`` nodes are up or, without
+``--wait-for``, once its first controller registered; until then it idles. Lockstep is for
+simulation: real hardware does not wait for the network, so run it ``realtime``.
 """
 from __future__ import annotations
 
@@ -49,6 +53,8 @@ EXIT_CONTROLLER_FAILED = 3
 OVERRUN_PERIODS = 10
 #: the loop not ticking for this long is a stall, reported from the loop monitor's thread
 STALL_S = 1.0
+#: exit code of a plant whose driver raised DriverError while running
+EXIT_DRIVER_FAILED = 5  # (4 is the loop monitor's EXIT_STUCK)
 
 
 @dataclass
@@ -494,6 +500,11 @@ class Plant:
                           (f" by {self.rt.stop.signal_name}" if self.rt.stop.signal_name else ""))
             self.rt.maybe_status(seq * self.dt, force=True)
             return self.exit_code
+        except DriverError as exc:  # the robot failed (e.g. a bus timeout): stop cleanly, say why
+            self.rt.event("driver_error", f"{type(exc).__name__}: {exc}; stopping after {self.stats.ticks} "
+                          "ticks", "error", t=self.stats.ticks * self.dt)
+            self.exit_code = EXIT_DRIVER_FAILED
+            return self.exit_code
         finally:
             if self.monitor is not None:
                 self.monitor.close()
@@ -561,8 +572,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "'package.module:Class' (installed, or found in the working directory); "
                              "see docs/drivers.md")
     parser.add_argument("--clock", choices=CLOCKS, default="realtime",
-                        help="realtime: paced to the wall clock; lockstep: step when every "
-                             "registered controller answered the tick (default: realtime)")
+                        help="realtime: paced to the wall clock (hardware); lockstep: step when every "
+                             "registered controller answered the tick, from the first controller's "
+                             "registration (or --wait-for) on (simulation; default: realtime)")
     parser.add_argument("--control-hz", type=float, default=None,
                         help="control (sensor frame / command) rate; default: the driver's (500 Hz)")
     parser.add_argument("--physics-hz", type=float, default=None,

@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from musclenet.plant.driver import LimbState, RobotDescription
+from musclenet.plant.driver import DriverError, LimbState, RobotDescription
 from musclenet.plant.mock_driver import MockDriver
 
 
@@ -50,3 +50,15 @@ class ListNamesDriver(MockDriver):
                          muscle_numbers=list(np.asarray(lb.muscle_numbers)),
                          length_min=list(np.asarray(lb.length_min))) for lb in d.limbs]
         return RobotDescription(robot=d.robot, limbs=limbs, control_hz=d.control_hz, physics_hz=d.physics_hz)
+
+
+class BusTimeoutDriver(MockDriver):
+    """Its hardware stops answering after 20 reads: ``read`` raises DriverError (as it should)."""
+
+    reads = 0
+
+    def read(self, t: float, dt: float) -> dict[str, LimbState]:
+        self.reads += 1
+        if self.reads > 20:
+            raise DriverError("CAN bus: no answer from motor board 2 within 1 ms")
+        return super().read(t, dt)

@@ -177,3 +177,14 @@ def test_an_idle_lockstep_plant_waits_for_its_first_controller_without_burning_a
         for h in handles:
             h.undeclare()
         assert plant.stop() == 0, plant.output
+
+
+def test_a_driver_error_while_running_stops_the_plant_cleanly_with_exit_code_5() -> None:
+    env = {**os.environ, "PYTHONPATH": str(TESTS)}
+    proc = subprocess.run([*CLI, "plant", "--driver", "driver_mistakes:BusTimeoutDriver",
+                           "--listen", f"tcp/127.0.0.1:{free_port()}"],
+                          env=env, capture_output=True, text=True, timeout=60)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 5, out
+    assert "driver_error: DriverError: CAN bus: no answer from motor board 2 within 1 ms; stopping" in out
+    assert "Traceback" not in out and "[plant] summary" in out, out
