@@ -380,7 +380,9 @@ class Plant:
         while not self.rt.stop:
             self._beat()
             remaining = wall_deadline - time.monotonic()
-            if remaining <= 0:
+            if remaining <= 0:  # late (a slow driver): take what came, without waiting
+                for rx in self.answers.drain():
+                    self._take_answer(rx, seq, t, lockstep=False)
                 break
             rx = self.answers.get(timeout=remaining)
             if rx is not None:

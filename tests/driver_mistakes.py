@@ -5,6 +5,7 @@ mock robot and gets one thing wrong, so the conformance checks must name exactly
 """
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -61,4 +62,12 @@ class BusTimeoutDriver(MockDriver):
         self.reads += 1
         if self.reads > 20:
             raise DriverError("CAN bus: no answer from motor board 2 within 1 ms")
+        return super().read(t, dt)
+
+
+class SlowReadDriver(MockDriver):
+    """Each read takes 3 ms (a blocking bus call): longer than a 500 Hz tick."""
+
+    def read(self, t: float, dt: float) -> dict[str, LimbState]:
+        time.sleep(0.003)
         return super().read(t, dt)

@@ -2,6 +2,7 @@
 sign and naming mistakes, through the API and against real plant processes on loopback."""
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -188,3 +189,18 @@ def test_a_driver_error_while_running_stops_the_plant_cleanly_with_exit_code_5()
     assert proc.returncode == 5, out
     assert "driver_error: DriverError: CAN bus: no answer from motor board 2 within 1 ms; stopping" in out
     assert "Traceback" not in out and "[plant] summary" in out, out
+
+
+def test_a_plant_behind_the_wall_clock_still_applies_commands(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A 3 ms read at 500 Hz: every tick is late; the plant must take the limb's commands anyway
+    (it used to take none while late, and the watchdog held the limb)."""
+    monkeypatch.setenv("PYTHONPATH", str(TESTS))
+    with network() as net:
+        plant = net.start("plant", "plant", "--driver", "driver_mistakes:SlowReadDriver", "--duration", "1",
+                          "--wait-for", "left_arm", hub=True)
+        net.start("limb", "limb", "--limb", "left_arm")
+        assert plant.wait(60) == 0, net.dump()
+        summary = json.loads(plant.wait_line("[plant] summary", 5).split("summary ", 1)[1])
+        assert summary["ticks"] == 500 and summary["tick_period_us"]["p50"] > 3000, summary
+        assert summary["applied_commands"] > 400, summary
+        assert "watchdog_hold" not in plant.output, plant.output
