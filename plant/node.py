@@ -598,7 +598,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=0.0,
                         help="stop after this many simulated seconds (default: run until stopped)")
     parser.add_argument("--wait-for", default="",
-                        help="comma-separated node names that must be up before tick 0")
+                        help="comma-separated node names that must be up before tick 0 (lockstep "
+                             "without it: the first controller that registers)")
     parser.add_argument("--wait-timeout", type=float, default=30.0,
                         help="seconds to wait for --wait-for nodes (default 30)")
     parser.add_argument("--latency-log", default="", metavar="FILE",
