@@ -636,4 +636,8 @@ def run(args: argparse.Namespace) -> int:
     with NodeRuntime(opts, keys.PLANT, keys.PLANT, info=info) as rt:
         rt.stop.install()
         plant = Plant(driver, rt, config)
-        return plant.run()
+        try:
+            return plant.run()
+        except DriverError as exc:  # configure() / activate() failed (errors while running are events)
+            print(f"musclenet plant: the driver could not start: {type(exc).__name__}: {exc}", flush=True)
+            return EXIT_DRIVER_FAILED

@@ -71,3 +71,10 @@ class SlowReadDriver(MockDriver):
     def read(self, t: float, dt: float) -> dict[str, LimbState]:
         time.sleep(0.003)
         return super().read(t, dt)
+
+
+class NoBusDriver(MockDriver):
+    """``configure`` cannot open the hardware."""
+
+    def configure(self) -> None:
+        raise DriverError("cannot open /dev/ttyUSB0: no such device")

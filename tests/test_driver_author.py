@@ -189,6 +189,12 @@ def test_a_driver_error_while_running_stops_the_plant_cleanly_with_exit_code_5()
     assert proc.returncode == 5, out
     assert "driver_error: DriverError: CAN bus: no answer from motor board 2 within 1 ms; stopping" in out
     assert "Traceback" not in out and "[plant] summary" in out, out
+    proc = subprocess.run([*CLI, "plant", "--driver", "driver_mistakes:NoBusDriver",
+                           "--listen", f"tcp/127.0.0.1:{free_port()}"],
+                          env=env, capture_output=True, text=True, timeout=60)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 5 and "Traceback" not in out, out
+    assert "the driver could not start: DriverError: cannot open /dev/ttyUSB0: no such device" in out, out
 
 
 def test_a_plant_behind_the_wall_clock_still_applies_commands(monkeypatch: pytest.MonkeyPatch) -> None:
