@@ -44,11 +44,13 @@ def test_resolve_says_what_is_wrong_with_the_name() -> None:
         resolve("no_such_lab.driver:X")
 
 
-def test_console_script_imports_the_driver_from_the_working_directory() -> None:
+@pytest.mark.parametrize("command", [[str(CONSOLE)], [sys.executable, "-m", "musclenet"]],
+                         ids=["console-script", "python-m-musclenet"])
+def test_the_driver_is_imported_from_the_working_directory(command: list[str]) -> None:
     """docs/drivers.md §6: `cd deploy/examples; musclenet plant --driver elbow3.driver:Elbow3Driver`."""
-    assert CONSOLE.exists(), CONSOLE
+    assert Path(command[0]).exists(), command
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    proc = subprocess.run([str(CONSOLE), "plant", "--driver", "elbow3.driver:Elbow3Driver",
+    proc = subprocess.run([*command, "plant", "--driver", "elbow3.driver:Elbow3Driver",
                            "--robot", "elbow3", "--duration", "0.02",
                            "--listen", f"tcp/127.0.0.1:{free_port()}"],
                           cwd=EXAMPLES, env=env, capture_output=True, text=True, timeout=60)
