@@ -19,6 +19,10 @@ A command or base is taken only if its ``t`` is tick ``seq``'s time and its seq 
 for its limb's stream without passing the plant's own tick (``StreamOrder`` with the tick as
 horizon: nothing can answer a frame not yet published). Disturbance requests wait in a
 ``DisturbanceQueue`` (which refuses undeclared limbs, copies and floods).
+
+A lockstep plant starts ticking once the ``--wait-for`` nodes are up or, without
+``--wait-for``, once its first controller registered; until then it idles. Lockstep is for
+simulation: real hardware does not wait for the network, so run it ``realtime``.
 """
 from __future__ import annotations
 
@@ -33,8 +37,8 @@ from musclenet.nodes.loop_monitor import LoopMonitor
 from musclenet.nodes.runtime import ChannelInbox, Inbox, NodeRuntime, Received
 from musclenet.plant.controllers import ControllerRegistry
 from musclenet.plant.disturbance_queue import DisturbanceQueue
-from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription
-from musclenet.plant.drivers import DriverSpecError, make_driver, parse_sets
+from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription, steps_per_tick
+from musclenet.plant.drivers import BUILTIN, DriverSpecError, make_driver, parse_sets
 from musclenet.plant.safety import CommandGate, CommandRejected
 from musclenet.protocol import keys
 from musclenet.protocol.messages import (
@@ -55,6 +59,8 @@ EXIT_CONTROLLER_FAILED = 3
 OVERRUN_PERIODS = 10
 #: the loop not ticking for this long is a stall, reported from the loop monitor's thread
 STALL_S = 1.0
+#: exit code of a plant whose driver raised DriverError while running
+EXIT_DRIVER_FAILED = 5  # (4 is the loop monitor's EXIT_STUCK)
 
 
 @dataclass
@@ -158,9 +164,41 @@ class Plant:
         self.monitor: LoopMonitor | None = None
 
     def info(self) -> PlantInfo:
-        return PlantInfo(robot=self.desc.robot, limbs=self.desc.limbs, control_hz=self.desc.control_hz,
-                         physics_hz=self.desc.physics_hz, clock=self.cfg.clock,
-                         driver=type(self.driver).__name__)
+        """``robot`` is the key segment served under (``--robot``); the driver's own name for the
+        robot, when different, is in ``driver``."""
+        driver = type(self.driver).__name__
+        if self.desc.robot != self.rt.opts.robot:
+            driver += f" (robot {self.desc.robot})"
+        lockstep = self.cfg.clock == "lockstep"
+        return PlantInfo(robot=self.rt.opts.robot, limbs=self.desc.limbs, control_hz=self.desc.control_hz,
+                         physics_hz=self.desc.physics_hz, clock=self.cfg.clock, driver=driver,
+                         watchdog_s=self.cfg.watchdog_s, deadline_s=self.cfg.deadline_s if lockstep else 0.0)
+
+    def _announce_keys(self) -> None:
+        """Say where the robot is served, and warn when that is not the driver's name for it."""
+        prefix = f"{self.rt.opts.root}/{self.rt.opts.robot}"
+        print(f"[plant] serving {type(self.driver).__name__} under {prefix}/ (info: {prefix}/{keys.PLANT}/"
+              f"{keys.INFO}; other nodes need --robot {self.rt.opts.robot})", flush=True)
+        if self.desc.robot != self.rt.opts.robot:
+            print(f"[plant] warning: the driver calls its robot {self.desc.robot!r}, but it is served as "
+                  f"{self.rt.opts.robot!r} (--robot): start the other nodes and `musclenet conformance` "
+                  f"with --robot {self.rt.opts.robot}, or this plant with --robot {self.desc.robot}",
+                  flush=True)
+
+    def _wait_for_first_controller(self) -> bool:
+        """Lockstep without ``--wait-for``: idle until a controller registers (tick 0 waits for it).
+
+        Without one a lockstep plant would step as fast as it can, a full core for nothing.
+        Returns False if stopped while waiting. Polls the registry every 50 ms.
+        """
+        print("[plant] lockstep: waiting for a first controller (a node whose info answers "
+              "command:<limb> or base:<limb>) before tick 0", flush=True)
+        while not self.rt.stop:
+            self._poll_registry()
+            if self._owed(0):
+                return True
+            self.rt.stop.wait(0.05)
+        return False
 
     # -- setup ------------------------------------------------------------------------------
     def _setup(self, first: dict[str, np.ndarray]) -> None:
@@ -361,7 +399,9 @@ class Plant:
         while not self.rt.stop:
             self._beat()
             remaining = wall_deadline - time.monotonic()
-            if remaining <= 0:
+            if remaining <= 0:  # late (a slow driver): take what came, without waiting
+                for rx in self.answers.drain():
+                    self._take_answer(rx, seq, t, lockstep=False)
                 break
             rx = self.answers.get(timeout=remaining)
             if rx is not None:
@@ -433,10 +473,14 @@ class Plant:
             self._setup({name: refs0.get(name, np.asarray(self.desc.limb(name).length_max)) for name in
                          (lb.name for lb in self.desc.limbs)})
             self.rt.announce()
+            self._announce_keys()
             if not self._wait_for_nodes():
                 return 0 if self.rt.stop else 1  # stopped while waiting is a clean stop
+            if lockstep and not self.cfg.wait_for and not self._wait_for_first_controller():
+                return 0
             print(f"[plant] running {self.cfg.clock} at {self.desc.control_hz:g} Hz control, "
-                  f"{self.desc.physics_hz:g} Hz physics, limbs {list(self.limbs)}", flush=True)
+                  f"{self.desc.physics_hz:g} Hz physics, limbs {list(self.limbs)} on "
+                  f"{self.rt.opts.root}/{self.rt.opts.robot}", flush=True)
             seq, states = 0, first
             wall0 = time.monotonic()
             cpu0 = time.process_time()
@@ -475,6 +519,11 @@ class Plant:
                           f"{time.monotonic() - wall0:.2f} s wall)" +
                           (f" by {self.rt.stop.signal_name}" if self.rt.stop.signal_name else ""))
             self.rt.maybe_status(seq * self.dt, force=True)
+            return self.exit_code
+        except DriverError as exc:  # the robot failed (e.g. a bus timeout): stop cleanly, say why
+            self.rt.event("driver_error", f"{type(exc).__name__}: {exc}; stopping after {self.stats.ticks} "
+                          "ticks", "error", t=self.stats.ticks * self.dt)
+            self.exit_code = EXIT_DRIVER_FAILED
             return self.exit_code
         finally:
             if self.monitor is not None:
@@ -539,10 +588,13 @@ class Plant:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--driver", default="mujoco",
-                        help="driver: 'mujoco' (default), 'mock', or 'package.module:Class'")
+                        help="driver: a built-in (" + ", ".join(BUILTIN) + "; default mujoco) or "
+                             "'package.module:Class' (installed, or found in the working directory); "
+                             "see docs/drivers.md")
     parser.add_argument("--clock", choices=CLOCKS, default="realtime",
-                        help="realtime: paced to the wall clock; lockstep: step when every "
-                             "registered controller answered the tick (default: realtime)")
+                        help="realtime: paced to the wall clock (hardware); lockstep: step when every "
+                             "registered controller answered the tick, from the first controller's "
+                             "registration (or --wait-for) on (simulation; default: realtime)")
     parser.add_argument("--control-hz", type=float, default=None,
                         help="control (sensor frame / command) rate; default: the driver's (500 Hz)")
     parser.add_argument("--physics-hz", type=float, default=None,
@@ -564,7 +616,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=0.0,
                         help="stop after this many simulated seconds (default: run until stopped)")
     parser.add_argument("--wait-for", default="",
-                        help="comma-separated node names that must be up before tick 0")
+                        help="comma-separated node names that must be up before tick 0 (lockstep "
+                             "without it: the first controller that registers)")
     parser.add_argument("--wait-timeout", type=float, default=30.0,
                         help="seconds to wait for --wait-for nodes (default 30)")
     parser.add_argument("--latency-log", default="", metavar="FILE",
@@ -580,6 +633,8 @@ def run(args: argparse.Namespace) -> int:
         if getattr(args, name) is not None:
             options[name] = str(getattr(args, name))
     try:
+        if args.control_hz is not None and args.physics_hz is not None:
+            steps_per_tick(args.control_hz, args.physics_hz)  # refuse e.g. 100 Hz physics for 500 Hz ticks
         driver = make_driver(args.driver, options)
     except (DriverSpecError, ValueError, DriverError) as exc:
         print(f"musclenet plant: {exc}", flush=True)
@@ -599,4 +654,8 @@ def run(args: argparse.Namespace) -> int:
     with NodeRuntime(opts, keys.PLANT, keys.PLANT, info=info) as rt:
         rt.stop.install()
         plant = Plant(driver, rt, config)
-        return plant.run()
+        try:
+            return plant.run()
+        except DriverError as exc:  # configure() / activate() failed (errors while running are events)
+            print(f"musclenet plant: the driver could not start: {type(exc).__name__}: {exc}", flush=True)
+            return EXIT_DRIVER_FAILED

@@ -463,6 +463,18 @@ def test_missing_field_inside_nested_limb_info() -> None:
         decode(pack(body))
 
 
+def test_a_1_1_plant_info_decodes_with_the_1_2_fields_unknown() -> None:
+    """PlantInfo.watchdog_s / deadline_s came in 1.2; a 1.1 plant's info decodes them as 0 (not told)."""
+    body = ref_body("PlantInfo")
+    assert (body["watchdog_s"], body["deadline_s"]) == (0.25, 1.5)
+    del body["watchdog_s"], body["deadline_s"]
+    body["v"] = [1, 1]
+    info = decode_as(pack(body), PlantInfo)
+    assert (info.watchdog_s, info.deadline_s) == (0.0, 0.0) and info.robot == "musashi"
+    with pytest.raises(SchemaError, match="watchdog_s must be >= 0"):
+        decode(pack({**ref_body("PlantInfo"), "watchdog_s": -0.1}))
+
+
 def test_required_fields_are_the_documented_ones() -> None:
     """A change here is a major version bump (see docs/protocol.md)."""
     assert _required("SensorFrame") == ["limb", "seq", "t", "stamp_ns", "tension", "length", "joint_angle",
