@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from musclenet.nodes.exp_claims import verdict
 from musclenet.nodes.exp_defs import EXPERIMENTS, PAPER_LIMB, Experiment
 from musclenet.nodes.exp_metrics import elbow_index, muscle_index, smooth
 from musclenet.nodes.trace import load
@@ -62,7 +63,24 @@ def write_table(results: dict[str, Any], path: Path) -> None:
                     cells.append(_cell(paper.get(m)))
             lines.append(f"| {cond.name} ({cond.label}) | " + " | ".join(cells) + " |")
         lines.append("")
+    lines += claim_lines(results.get("claims", {}))
     path.write_text("\n".join(lines))
+
+
+def claim_lines(claims: dict[str, Any]) -> list[str]:
+    """One line per evaluated claim (``exp_claims.evaluate``): verdict, comparison, our values,
+    the margin, the paper's words."""
+    if not claims:
+        return []
+    lines = ["## The paper's claims", ""]
+    for cid, ev in claims.items():
+        values = ", ".join(f"{c}: {_cell(v)}" for c, v in ev["values"].items())
+        margin = "" if ev["margin"] is None else f", margin {ev['margin']:.3g}"
+        why = f" ({ev['reason']})" if ev["reason"] else ""
+        lines.append(f"- **{verdict(ev['holds'])}** `{cid}`: {ev['comparison']} — ours {values}{margin}"
+                     f"{why}. Paper: “{ev['wording']}”")
+    lines.append("")
+    return lines
 
 
 def write_figures(results: dict[str, Any], out: Path, limb_override: str | None) -> None:
