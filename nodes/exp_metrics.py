@@ -54,6 +54,25 @@ def reflex_counts(events: dict, limb: str, info: LimbInfo, kind: str = "stretch"
     return {k: v for k, v in counts.items() if v} or {}
 
 
+def triggers(arr: dict[str, np.ndarray], events: dict, t_first: float, t_end: float,
+             c_prime: float | None) -> dict[str, Any]:
+    """The stretch reflex's triggers on the limb against its threshold C′.
+
+    ``delta_f``: Δf (N per sample) of every stretch-reflex event of the limb, as the reflex
+    reported it; ``peak_delta_f``: the largest tension rise per sample of any muscle of the limb
+    in the measured window [t_first, t_end), from the trace (also in runs without the reflex:
+    how close the disturbance came to C′); ``c_prime``: the condition's C′ (None: no reflex).
+    """
+    limb = arr["limb"]
+    t = arr["t"]
+    sel = (t >= t_first) & (t < t_end)
+    f = arr["tension"][sel]
+    peak = float(np.diff(f, axis=0).max()) if len(f) > 1 else float("nan")
+    fired = [float(r["delta_f"]) for r in events.get("reflexes", [])
+             if r["limb"] == limb and r.get("kind", "stretch") == "stretch"]
+    return {"c_prime": c_prime, "delta_f": fired, "peak_delta_f": peak}
+
+
 def protective(arr: dict[str, np.ndarray], events: dict, info: LimbInfo, t_first: float,
                t_end: float) -> dict[str, Any]:
     t, q = arr["t"], smooth(arr["joint_angle"][:, elbow_index(info)], arr["t"])

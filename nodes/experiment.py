@@ -9,10 +9,13 @@ figures, ``results.md`` (ours next to the paper's) and ``results.json``.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import platform
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from importlib.metadata import version
 from pathlib import Path
 from typing import Any
@@ -20,11 +23,11 @@ from typing import Any
 from musclenet.nodes import exp_metrics
 from musclenet.nodes.arc_cli import limb_flags
 from musclenet.nodes.demo import default_deploy_dir
-from musclenet.nodes.exp_defs import EXPERIMENTS, PAPER_LIMB, Condition, Experiment
+from musclenet.nodes.exp_defs import EXPERIMENTS, Condition, Experiment
 from musclenet.nodes.launch_config import LaunchConfig
 from musclenet.nodes.supervisor import Supervisor
 from musclenet.nodes.trace import load
-from musclenet.protocol.messages import PlantInfo
+from musclenet.protocol.messages import PlantInfo, ReflexParams
 
 WAIT_FOR = "left_arm,right_arm,posture,recorder,scenario"
 
@@ -75,32 +78,67 @@ def first_event_time(exp: Experiment, built: dict[str, Any], params: dict[str, f
 
 def run_condition(exp: Experiment, cond: Condition, params: dict[str, float], limb: str, out: Path,
                   seed: int, base: LaunchConfig, physical: list[str]) -> dict[str, Any]:
+    """Run one condition into ``out/<exp>/<cond>/`` and return the tested limb's metrics."""
     run_dir = (out / exp.name / cond.name).resolve()
+    return run_limbs(exp, cond, params, (limb,), run_dir, seed, base, physical)[limb].metrics
+
+
+@dataclass(frozen=True)
+class LimbOutcome:
+    """What one run measured on one limb: its metrics and its stretch-reflex triggers."""
+
+    metrics: dict[str, Any]
+    triggers: dict[str, Any]  # exp_metrics.triggers(...)
+
+
+def shared_run(exp: Experiment, params: dict[str, float]) -> bool:
+    """True when the run is the same whichever arm is tested (the lift moves both arms), so
+    one run serves both arms' metrics."""
+    return exp.build(params, "left_arm") == exp.build(params, "right_arm")
+
+
+def run_limbs(exp: Experiment, cond: Condition, params: dict[str, float], limbs: tuple[str, ...],
+              run_dir: Path, seed: int, base: LaunchConfig, physical: list[str], port: int = 0,
+              started: Callable[[Supervisor], None] | None = None) -> dict[str, LimbOutcome]:
+    """Run one condition into ``run_dir`` and measure each of ``limbs`` (more than one only when
+    ``shared_run``: the scenario is built for ``limbs[0]``). ``port``: the hub port (0: a free
+    one); ``started`` is handed the Supervisor before it runs (to stop it from another thread).
+    """
+    run_dir = run_dir.resolve()
     run_dir.mkdir(parents=True, exist_ok=True)
-    built = exp.build(params, limb)
+    built = exp.build(params, limbs[0])
     (run_dir / "scenario.json").write_text(json.dumps(built["scenario"], indent=1))
     config = condition_config(base, exp, cond, params, built, run_dir, seed, physical)
     with (run_dir / "launch.log").open("w") as log:
-        result = Supervisor(config, port=0, out=log, handle_signals=False).run()
+        supervisor = Supervisor(config, port=port, out=log, handle_signals=False)
+        if started is not None:
+            started(supervisor)
+        result = supervisor.run()
     if result.exit_code != 0:
         raise RuntimeError(f"{exp.name}/{cond.name}: the launch failed ({result.reason}); "
                            f"see {run_dir / 'launch.log'}")
     by_limb, events = load(run_dir)
-    info = _plant_info(physical)
-    arr = dict(by_limb[limb])
-    arr["limb"] = limb  # type: ignore[assignment]
+    info = _plant_info(tuple(physical))
     t_first = first_event_time(exp, built, params)
-    metrics = exp_metrics.METRICS[exp.name](arr, events, info.limb(limb), t_first, built["duration"])
-    metrics["ticks"] = int(len(arr["t"]))
-    return metrics
+    c_prime = None if cond.reflex is None else float(cond.reflex.get("c_prime", ReflexParams(limb="").c_prime))
+    outcomes: dict[str, LimbOutcome] = {}
+    for limb in limbs:
+        arr = dict(by_limb[limb])
+        arr["limb"] = limb  # type: ignore[assignment]
+        metrics = exp_metrics.METRICS[exp.name](arr, events, info.limb(limb), t_first, built["duration"])
+        metrics["ticks"] = int(len(arr["t"]))
+        triggers = exp_metrics.triggers(arr, events, t_first, built["duration"], c_prime)
+        outcomes[limb] = LimbOutcome(metrics, triggers)
+    return outcomes
 
 
-def _plant_info(physical: list[str]) -> PlantInfo:
+@functools.lru_cache(maxsize=8)
+def _plant_info(physical: tuple[str, ...]) -> PlantInfo:
     """The description the plant served (same driver options, built locally)."""
     from musclenet.plant.drivers import parse_sets as parse_driver_sets
     from musclenet.plant.mujoco_driver import MujocoDriver
 
-    desc = MujocoDriver.from_options(parse_driver_sets(physical)).describe()
+    desc = MujocoDriver.from_options(parse_driver_sets(list(physical))).describe()
     return PlantInfo(robot=desc.robot, limbs=desc.limbs, control_hz=desc.control_hz,
                      physics_hz=desc.physics_hz)
 
@@ -121,9 +159,15 @@ def parse_sets(items: list[str]) -> dict[str, float]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("name", choices=[*EXPERIMENTS, "all"], help="experiment to run, or all")
     parser.add_argument("--out", type=Path, default=Path("runs/experiments"), help="output directory")
-    parser.add_argument("--limb", choices=["left_arm", "right_arm"], default=None,
-                        help="the arm tested (default: the paper's: left for impacts, right for lift)")
+    parser.add_argument("--limb", choices=["left_arm", "right_arm", "both"], default=None,
+                        help="the arm tested, or both (default: the paper's: left for impacts, "
+                             "right for lift)")
     parser.add_argument("--seed", type=int, default=0, help="plant seed (default 0)")
+    parser.add_argument("--seeds", default=None, metavar="LIST",
+                        help="plant seeds, e.g. 0-9 or 0,3,5-7 (instead of --seed); with more than one "
+                             "seed or --limb both: per-run folders and a summary over the runs")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="runs at once, each its own process network on its own hub port (default 1)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="scenario parameter override, e.g. impact_force=80 impacts=3 mass=5")
     parser.add_argument("--plant-set", action="append", default=[], metavar="KEY=VALUE",
@@ -135,50 +179,92 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from musclenet.nodes import exp_runs
+
     names = list(EXPERIMENTS) if args.name == "all" else [args.name]
     try:
         overrides = parse_sets(args.set)
         for name in names:
             if args.name != "all":
                 EXPERIMENTS[name].params(overrides)
+        seeds = exp_runs.parse_seeds(args.seeds) if args.seeds is not None else [args.seed]
+        if args.workers < 1:
+            raise ValueError(f"--workers must be at least 1, got {args.workers}")
         base = LaunchConfig.from_file(args.launch or default_deploy_dir() / "local.toml")
     except (ValueError, OSError) as exc:
         print(f"musclenet experiment: {exc}", file=sys.stderr)
         return 2
-    wanted = {c for c in args.conditions.split(",") if c}
-    plan = [(EXPERIMENTS[n], c) for n in names for c in EXPERIMENTS[n].conditions
-            if not wanted or c.name in wanted]
-    if not plan:
+    single = len(seeds) == 1 and args.limb != "both"
+    out: Path = args.out
+    specs = exp_runs.plan(names, {c for c in args.conditions.split(",") if c}, overrides, seeds, args.limb,
+                          out, single)
+    if not specs:
         print("musclenet experiment: no condition selected", file=sys.stderr)
         return 2
-    out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    results: dict[str, Any] = {}
     started = time.monotonic()
-    for i, (exp, cond) in enumerate(plan, 1):
-        limb = args.limb or PAPER_LIMB[exp.name]
-        known = {k: v for k, v in overrides.items() if k in exp.defaults or k in ("control_hz", "physics_hz",
-                                                                                     "settle")}
-        params = exp.params(known)
-        print(f"[{i}/{len(plan)}] {exp.name} / {cond.name} ({cond.label}) on {limb} ...", end="", flush=True)
-        t0 = time.monotonic()
-        try:
-            metrics = run_condition(exp, cond, params, limb, out, args.seed, base, args.plant_set)
-        except (RuntimeError, KeyError, FileNotFoundError) as exc:
-            print(f" failed\nmusclenet experiment: {exc}", file=sys.stderr)
-            return 1
-        results.setdefault(exp.name, {})[cond.name] = metrics
-        shown = ", ".join(f"{k}={_fmt(v)}" for k, v in metrics.items() if k not in ("reflexes", "ticks"))
-        print(f" {time.monotonic() - t0:.0f} s: {shown}", flush=True)
-    results["meta"] = _meta(args, overrides)
-    (out / "results.json").write_text(json.dumps(results, indent=1, default=_json_default))
+    if not single:
+        print(f"{len(specs)} runs ({len(seeds)} seeds, {args.limb or 'the paper’s arm'}), "
+              f"{args.workers} at a time", flush=True)
+    done = exp_runs.execute(specs, base, args.plant_set, args.workers,
+                            report=_print_run if single or not sys.stderr.isatty() else None)
+    failed = [d for d in done if d.error]
+    for d in failed:
+        print(f"musclenet experiment: {d.spec.label} failed: {d.error}", file=sys.stderr)
+    results, triggers = exp_runs.by_run(done)
+    if single:  # one seed; the arm is --limb or each experiment's paper arm: one results.json
+        merged: dict[str, Any] = {}
+        merged_triggers: dict[str, Any] = {}
+        for key in results:
+            merged.update(results[key])
+            merged_triggers.update(triggers.get(key, {}))
+        write_run(merged, merged_triggers, out, _meta(args, overrides, seeds[0]), figures=True,
+                  figures_limb=args.limb)
+        print(f"done in {time.monotonic() - started:.0f} s: {out / 'results.md'}, {out / 'results.json'}")
+        print((out / "results.md").read_text())
+        return 1 if failed else 0
+    from musclenet.nodes.exp_aggregate import summarize, write_summary
+
+    for (seed, limb), res in sorted(results.items()):
+        write_run(res, triggers.get((seed, limb), {}), out / f"s{seed}" / limb,
+                  {**_meta(args, overrides, seed), "limb": limb}, figures=False)
+    summary = summarize(results, triggers)
+    summary["meta"] = {**_meta(args, overrides, None), "seeds": seeds,
+                       "failed": [d.spec.label for d in failed]}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
+    write_summary(summary, out / "summary.md", command=" ".join(["musclenet", "experiment", *sys.argv[2:]]))
+    print(f"done in {time.monotonic() - started:.0f} s ({len(failed)} of {len(done)} runs failed): "
+          f"{out / 'summary.md'}, {out / 'summary.json'}")
+    print((out / "summary.md").read_text())
+    return 1 if failed else 0
+
+
+def write_run(results: dict[str, Any], triggers: dict[str, Any], out: Path, meta: dict[str, Any],
+              figures: bool, figures_limb: str | None = None) -> None:
+    """One (seed, arm)'s ``results.json`` ({experiment: {condition: {metric}}} + ``claims``,
+    ``triggers``, ``meta``), ``results.md`` and, with ``figures``, the PNGs (``figures_limb``:
+    the arm shown, None for each experiment's paper arm)."""
+    from musclenet.nodes.exp_claims import evaluate
     from musclenet.nodes.exp_report import write_figures, write_table
 
-    write_table(results, out / "results.md")
-    write_figures(results, out, args.limb)
-    print(f"done in {time.monotonic() - started:.0f} s: {out / 'results.md'}, {out / 'results.json'}")
-    print((out / "results.md").read_text())
-    return 0
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {**results, "claims": evaluate(results), "triggers": triggers, "meta": meta}
+    (out / "results.json").write_text(json.dumps(doc, indent=1, default=_json_default))
+    write_table(doc, out / "results.md")
+    if figures:
+        write_figures(results, out, figures_limb)
+
+
+def _print_run(i: int, n: int, d: Any) -> None:
+    """One plain line per finished run: its metrics, or that it failed."""
+    head = f"[{i}/{n}] {d.spec.label} ({d.spec.cond.label})"
+    if d.error:
+        print(f"{head}: failed after {d.wall_s:.0f} s", flush=True)
+        return
+    for limb, outcome in d.outcomes.items():
+        shown = ", ".join(f"{k}={_fmt(v)}" for k, v in outcome.metrics.items()
+                          if k not in ("reflexes", "ticks"))
+        print(f"{head} {limb}, {d.wall_s:.0f} s: {shown}", flush=True)
 
 
 def _fmt(v: Any) -> str:
@@ -189,8 +275,8 @@ def _json_default(v: Any) -> Any:
     return float(v) if hasattr(v, "__float__") else str(v)
 
 
-def _meta(args: argparse.Namespace, overrides: dict[str, float]) -> dict[str, Any]:
-    return {"seed": args.seed, "limb": args.limb or "paper default", "overrides": overrides,
+def _meta(args: argparse.Namespace, overrides: dict[str, float], seed: int | None) -> dict[str, Any]:
+    return {"seed": seed, "limb": args.limb or "paper default", "overrides": overrides,
             "plant_set": list(args.plant_set),
             "parameters": {n: e.params({k: v for k, v in overrides.items() if k in e.defaults})
                            for n, e in EXPERIMENTS.items()},

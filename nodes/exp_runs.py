@@ -1,0 +1,239 @@
+"""Many experiment runs: seeds and arms planned into runs, executed in parallel, regrouped.
+
+A run is one condition of one experiment with one plant seed, measured on one arm, or on both
+arms when the scenario is the same for either (``experiment.shared_run``: the lift moves both
+arms, so one run serves both). Each run is its own process network (``experiment.run_limbs``)
+with its own hub port: ``PortBook`` hands every concurrent run a port no other running one
+holds. ``execute`` runs ``workers`` of them at once — each worker thread only supervises its
+run's processes and computes metrics from its trace — and shows progress (a tqdm bar on a
+terminal, one plain line per finished run otherwise).
+"""
+from __future__ import annotations
+
+import re
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from musclenet.nodes.exp_defs import COMMON_DEFAULTS, EXPERIMENTS, PAPER_LIMB, Condition, Experiment
+from musclenet.nodes.experiment import LimbOutcome, run_limbs, shared_run
+from musclenet.nodes.launch_config import LaunchConfig
+from musclenet.nodes.supervisor import Supervisor, free_port
+
+LIMBS = ("left_arm", "right_arm")
+
+#: Largest seed list accepted (a typo such as 0-99999 should not plan a million runs).
+MAX_SEEDS = 1000
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-9"``, ``"3"``, ``"0,2,5-7"`` -> the seeds in the order given, without repeats."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+        if m is None:
+            raise ValueError(f"--seeds: {part!r} is not a seed or a range LO-HI of non-negative integers")
+        lo = int(m.group(1))
+        hi = int(m.group(2)) if m.group(2) is not None else lo
+        if hi < lo:
+            raise ValueError(f"--seeds: range {part!r} runs backwards")
+        if hi - lo + 1 + len(seeds) > MAX_SEEDS:
+            raise ValueError(f"--seeds: more than {MAX_SEEDS} seeds")
+        seeds += [s for s in range(lo, hi + 1) if s not in seeds]
+    return seeds
+
+
+def parse_limbs(limb: str | None, name: str) -> tuple[str, ...]:
+    """``--limb``: one arm, ``both``, or None for the paper's arm of experiment ``name``."""
+    if limb == "both":
+        return LIMBS
+    return (limb or PAPER_LIMB[name],)
+
+
+def experiment_params(exp: Experiment, overrides: dict[str, float]) -> dict[str, float]:
+    """The experiment's parameters with the ``--set`` overrides it knows (``all`` shares them)."""
+    known = {k: v for k, v in overrides.items() if k in exp.defaults or k in COMMON_DEFAULTS}
+    return exp.params(known)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run to make."""
+
+    exp: Experiment
+    cond: Condition
+    params: dict[str, float]
+    seed: int
+    limbs: tuple[str, ...]  # measured arms (two only for a shared run)
+    run_dir: Path
+
+    @property
+    def label(self) -> str:
+        return f"{self.exp.name}/{self.cond.name} seed {self.seed} {'+'.join(self.limbs)}"
+
+
+def plan(names: list[str], conditions: set[str], overrides: dict[str, float], seeds: list[int],
+         limb: str | None, out: Path, single: bool) -> list[RunSpec]:
+    """Every (experiment, condition, seed, arm) run. ``single``: one seed and one arm, laid out
+    as ``out/<exp>/<cond>/``; otherwise ``out/s<seed>/<arm or both_arms>/<exp>/<cond>/``."""
+    specs: list[RunSpec] = []
+    for name in names:
+        exp = EXPERIMENTS[name]
+        params = experiment_params(exp, overrides)
+        limbs = parse_limbs(limb, name)
+        groups = [limbs] if len(limbs) > 1 and shared_run(exp, params) else [(lb,) for lb in limbs]
+        for cond in exp.conditions:
+            if conditions and cond.name not in conditions:
+                continue
+            for seed in seeds:
+                for group in groups:
+                    tag = "both_arms" if len(group) > 1 else group[0]
+                    run_dir = out / name / cond.name if single else out / f"s{seed}" / tag / name / cond.name
+                    specs.append(RunSpec(exp, cond, params, seed, group, run_dir))
+    return specs
+
+
+class PortBook:
+    """Hub ports of the runs under way: ``take`` a free port no running run holds, ``give`` it back."""
+
+    def __init__(self, host: str = "127.0.0.1") -> None:
+        self._host = host
+        self._lock = threading.Lock()
+        self._held: set[int] = set()
+
+    def take(self) -> int:
+        with self._lock:
+            while True:
+                port = free_port(self._host)
+                if port not in self._held:
+                    self._held.add(port)
+                    return port
+
+    def give(self, port: int) -> None:
+        with self._lock:
+            self._held.discard(port)
+
+    @contextmanager
+    def port(self) -> Iterator[int]:
+        port = self.take()
+        try:
+            yield port
+        finally:
+            self.give(port)
+
+
+@dataclass
+class Done:
+    """A finished run: its outcome per measured arm, or the error that ended it."""
+
+    spec: RunSpec
+    outcomes: dict[str, LimbOutcome]
+    error: str
+    wall_s: float
+
+
+#: (spec, base, plant options, hub port, started) -> outcome per arm; ``run_limbs`` by default.
+Runner = Callable[[RunSpec, LaunchConfig, list[str], int, Callable[[Supervisor], None]],
+                  dict[str, LimbOutcome]]
+
+
+def _real_runner(spec: RunSpec, base: LaunchConfig, physical: list[str], port: int,
+                 started: Callable[[Supervisor], None]) -> dict[str, LimbOutcome]:
+    return run_limbs(spec.exp, spec.cond, spec.params, spec.limbs, spec.run_dir, spec.seed, base,
+                     physical, port=port, started=started)
+
+
+def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], workers: int = 1,
+            report: Callable[[int, int, Done], None] | None = None, runner: Runner = _real_runner,
+            progress_bar: bool | None = None) -> list[Done]:
+    """Run every spec, ``workers`` at a time; a failed run is reported and the others go on.
+
+    ``report(i, n, done)`` is called as each run ends (i-th of n). ``progress_bar``: a tqdm
+    bar on stderr (default: when stderr is a terminal). Ctrl-C stops the runs under way and
+    re-raises.
+    """
+    if workers < 1:
+        raise ValueError(f"--workers must be at least 1, got {workers}")
+    ports = PortBook(base.network.host)
+    running: set[Supervisor] = set()
+    lock = threading.Lock()
+
+    def one(spec: RunSpec) -> Done:
+        t0 = time.monotonic()
+        mine: list[Supervisor] = []
+
+        def started(sup: Supervisor) -> None:
+            with lock:
+                running.add(sup)
+                mine.append(sup)
+
+        try:
+            with ports.port() as port:
+                outcomes = runner(spec, base, physical, port, started)
+            return Done(spec, outcomes, "", time.monotonic() - t0)
+        except Exception as exc:  # one run's failure (launch, trace, metrics) must not end the others
+            return Done(spec, {}, f"{type(exc).__name__}: {exc}", time.monotonic() - t0)
+        finally:
+            with lock:
+                running.difference_update(mine)
+
+    bar = _bar(len(specs), progress_bar)
+    finished: list[Done] = []
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="exp-run")
+    try:
+        pending: set[Future[Done]] = {pool.submit(one, s) for s in specs}
+        while pending:
+            done_now, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            for fut in done_now:
+                d = fut.result()
+                finished.append(d)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix_str(d.spec.label + (" FAILED" if d.error else ""), refresh=True)
+                if report is not None:
+                    report(len(finished), len(specs), d)
+    except KeyboardInterrupt:
+        pool.shutdown(wait=False, cancel_futures=True)
+        with lock:
+            for sup in running:
+                sup.stop("interrupted")
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        if bar is not None:
+            bar.close()
+    order = {id(s): i for i, s in enumerate(specs)}
+    return sorted(finished, key=lambda d: order[id(d.spec)])
+
+
+def _bar(total: int, wanted: bool | None) -> Any:
+    if wanted is None:
+        wanted = sys.stderr.isatty()
+    if not wanted:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="run", file=sys.stderr, dynamic_ncols=True)
+
+
+def by_run(done: list[Done]) -> tuple[dict[tuple[int, str], dict[str, Any]],
+                                      dict[tuple[int, str], dict[str, Any]]]:
+    """Regroup finished runs per (seed, arm): ({exp: {cond: metrics}}, {exp: {cond: triggers}})."""
+    results: dict[tuple[int, str], dict[str, Any]] = {}
+    triggers: dict[tuple[int, str], dict[str, Any]] = {}
+    for d in done:
+        for limb, outcome in d.outcomes.items():
+            key = (d.spec.seed, limb)
+            results.setdefault(key, {}).setdefault(d.spec.exp.name, {})[d.spec.cond.name] = outcome.metrics
+            triggers.setdefault(key, {}).setdefault(d.spec.exp.name, {})[d.spec.cond.name] = outcome.triggers
+        if not d.outcomes:  # failed: the (seed, arm) still counts, with the condition missing
+            for limb in d.spec.limbs:
+                results.setdefault((d.spec.seed, limb), {}).setdefault(d.spec.exp.name, {})
+    return results, triggers
