@@ -120,7 +120,8 @@ def run_limbs(exp: Experiment, cond: Condition, params: dict[str, float], limbs:
     by_limb, events = load(run_dir)
     info = _plant_info(tuple(physical))
     t_first = first_event_time(exp, built, params)
-    c_prime = None if cond.reflex is None else float(cond.reflex.get("c_prime", ReflexParams(limb="").c_prime))
+    default_c = ReflexParams(limb="").c_prime
+    c_prime = None if cond.reflex is None else float(cond.reflex.get("c_prime", default_c))
     outcomes: dict[str, LimbOutcome] = {}
     for limb in limbs:
         arr = dict(by_limb[limb])
