@@ -17,7 +17,7 @@ import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -135,8 +135,9 @@ class Done:
 
     spec: RunSpec
     outcomes: dict[str, LimbOutcome]
-    error: str
+    error: str  # "" when the run succeeded (perhaps after retries)
     wall_s: float
+    failed_attempts: list[str] = field(default_factory=list)  # the errors of the attempts that failed
 
 
 #: (spec, base, plant options, hub port, started) -> outcome per arm; ``run_limbs`` by default.
@@ -152,8 +153,10 @@ def _real_runner(spec: RunSpec, base: LaunchConfig, physical: list[str], port: i
 
 def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], workers: int = 1,
             report: Callable[[int, int, Done], None] | None = None, runner: Runner = _real_runner,
-            progress_bar: bool | None = None) -> list[Done]:
-    """Run every spec, ``workers`` at a time; a failed run is reported and the others go on.
+            progress_bar: bool | None = None, retries: int = 0) -> list[Done]:
+    """Run every spec, ``workers`` at a time; a failed run is tried again up to ``retries``
+    times (a loaded machine can make a process miss its stop deadline; the failed attempt's
+    log is kept as ``launch.failed-N.log``), then reported, and the others go on.
 
     ``report(i, n, done)`` is called as each run ends (i-th of n). ``progress_bar``: a tqdm
     bar on stderr (default: when stderr is a terminal). Ctrl-C stops the runs under way and
@@ -161,6 +164,8 @@ def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], worke
     """
     if workers < 1:
         raise ValueError(f"--workers must be at least 1, got {workers}")
+    if retries < 0:
+        raise ValueError(f"--retries must be at least 0, got {retries}")
     ports = PortBook(base.network.host)
     running: set[Supervisor] = set()
     lock = threading.Lock()
@@ -174,12 +179,17 @@ def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], worke
                 running.add(sup)
                 mine.append(sup)
 
+        errors: list[str] = []
         try:
-            with ports.port() as port:
-                outcomes = runner(spec, base, physical, port, started)
-            return Done(spec, outcomes, "", time.monotonic() - t0)
-        except Exception as exc:  # one run's failure (launch, trace, metrics) must not end the others
-            return Done(spec, {}, f"{type(exc).__name__}: {exc}", time.monotonic() - t0)
+            for attempt in range(retries + 1):
+                try:
+                    with ports.port() as port:
+                        outcomes = runner(spec, base, physical, port, started)
+                    return Done(spec, outcomes, "", time.monotonic() - t0, errors)
+                except Exception as exc:  # one run's failure (launch, trace, metrics) must not end the others
+                    errors.append(f"{type(exc).__name__}: {exc}")
+                    _keep_log(spec.run_dir, attempt + 1)
+            return Done(spec, {}, errors[-1], time.monotonic() - t0, errors)
         finally:
             with lock:
                 running.difference_update(mine)
@@ -211,6 +221,13 @@ def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], worke
             bar.close()
     order = {id(s): i for i, s in enumerate(specs)}
     return sorted(finished, key=lambda d: order[id(d.spec)])
+
+
+def _keep_log(run_dir: Path, attempt: int) -> None:
+    """Keep a failed attempt's launch log next to the run (the next attempt writes launch.log)."""
+    log = run_dir / "launch.log"
+    if log.is_file():
+        log.replace(run_dir / f"launch.failed-{attempt}.log")
 
 
 def _bar(total: int, wanted: bool | None) -> Any:

@@ -169,6 +169,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "seed or --limb both: per-run folders and a summary over the runs")
     parser.add_argument("--workers", type=int, default=1,
                         help="runs at once, each its own process network on its own hub port (default 1)")
+    parser.add_argument("--retries", type=int, default=1,
+                        help="times a failed run is tried again before it counts as failed (default 1)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="scenario parameter override, e.g. impact_force=80 impacts=3 mass=5")
     parser.add_argument("--plant-set", action="append", default=[], metavar="KEY=VALUE",
@@ -189,8 +191,9 @@ def run(args: argparse.Namespace) -> int:
             if args.name != "all":
                 EXPERIMENTS[name].params(overrides)
         seeds = exp_runs.parse_seeds(args.seeds) if args.seeds is not None else [args.seed]
-        if args.workers < 1:
-            raise ValueError(f"--workers must be at least 1, got {args.workers}")
+        if args.workers < 1 or args.retries < 0:
+            raise ValueError(f"--workers must be at least 1 and --retries at least 0, got "
+                             f"{args.workers} and {args.retries}")
         base = LaunchConfig.from_file(args.launch or default_deploy_dir() / "local.toml")
     except (ValueError, OSError) as exc:
         print(f"musclenet experiment: {exc}", file=sys.stderr)
@@ -208,8 +211,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"{len(specs)} runs ({len(seeds)} seeds, {args.limb or 'the paper’s arm'}), "
               f"{args.workers} at a time", flush=True)
     done = exp_runs.execute(specs, base, args.plant_set, args.workers,
-                            report=_print_run if single or not sys.stderr.isatty() else None)
+                            report=_print_run if single or not sys.stderr.isatty() else None,
+                            retries=args.retries)
     failed = [d for d in done if d.error]
+    for d in done:
+        for err in d.failed_attempts[:len(d.failed_attempts) - (1 if d.error else 0)]:
+            print(f"musclenet experiment: {d.spec.label}: an attempt failed and was retried: {err}",
+                  file=sys.stderr)
     for d in failed:
         print(f"musclenet experiment: {d.spec.label} failed: {d.error}", file=sys.stderr)
     results, triggers = exp_runs.by_run(done)
@@ -231,7 +239,8 @@ def run(args: argparse.Namespace) -> int:
                   {**_meta(args, overrides, seed), "limb": limb}, figures=False)
     summary = summarize(results, triggers)
     summary["meta"] = {**_meta(args, overrides, None), "seeds": seeds,
-                       "failed": [d.spec.label for d in failed]}
+                       "failed": [d.spec.label for d in failed],
+                       "retried": [d.spec.label for d in done if d.failed_attempts and not d.error]}
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
     write_summary(summary, out / "summary.md", command=" ".join(["musclenet", "experiment", *sys.argv[2:]]))
     print(f"done in {time.monotonic() - started:.0f} s ({len(failed)} of {len(done)} runs failed): "

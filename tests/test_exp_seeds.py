@@ -170,3 +170,25 @@ def test_cli_seeds_and_both_arms_short_real_runs(tmp_path: Path) -> None:
         assert per["meta"]["seed"] == seed and per["meta"]["limb"] == "left_arm"
         assert per["claims"]["lift.reflex_lowers_final_tension"]["holds"] is None
     assert "## The paper's claims" in (out / "summary.md").read_text()
+
+
+def test_a_failed_attempt_is_retried_and_its_log_kept(tmp_path: Path) -> None:
+    specs = exp_runs.plan(["protective"], {"reflex"}, {}, [0, 1], "right_arm", tmp_path, single=False)
+    base = LaunchConfig.from_file(default_deploy_dir() / "local.toml")
+    attempts: dict[int, int] = {}
+
+    def runner(spec: exp_runs.RunSpec, *_: Any) -> dict[str, LimbOutcome]:
+        attempts[spec.seed] = attempts.get(spec.seed, 0) + 1
+        spec.run_dir.mkdir(parents=True, exist_ok=True)
+        (spec.run_dir / "launch.log").write_text(f"attempt {attempts[spec.seed]}")
+        if spec.seed == 1 or attempts[spec.seed] == 1:
+            raise RuntimeError(f"the launch failed (attempt {attempts[spec.seed]})")
+        return _fake_outcome(spec)
+
+    done = exp_runs.execute(specs, base, [], workers=2, runner=runner, progress_bar=False, retries=1)
+    assert attempts == {0: 2, 1: 2}
+    ok, bad = done
+    assert ok.error == "" and ok.outcomes and len(ok.failed_attempts) == 1
+    assert bad.error == "RuntimeError: the launch failed (attempt 2)" and len(bad.failed_attempts) == 2
+    assert (ok.spec.run_dir / "launch.failed-1.log").read_text() == "attempt 1"
+    assert (ok.spec.run_dir / "launch.log").read_text() == "attempt 2"
