@@ -3,12 +3,14 @@ from __future__ import annotations
 
 import copy
 import math
+from pathlib import Path
 from typing import Any
 
 import pytest
 
 from musclenet.nodes.exp_claims import CLAIMS, Claim, Flag, Order, evaluate, evaluate_claim
 from musclenet.nodes.exp_defs import EXPERIMENTS
+from musclenet.nodes.exp_report import write_table
 
 #: The paper's numbers (exp_defs.EXPERIMENTS[...].paper); the postural max tensions of
 #: conditions 0-2 are not printed in the paper ("a large difference could not be seen"), so
@@ -115,3 +117,19 @@ def test_a_non_boolean_flag_is_not_evaluated() -> None:
     res = copy.deepcopy(PAPER)
     res["protective"]["none"]["limit_reached"] = 0.0
     assert evaluate(res)["protective.limit_without_reflex"]["holds"] is None
+
+
+def test_results_md_has_a_line_per_claim(tmp_path: Path) -> None:
+    res = copy.deepcopy(PAPER)
+    res["lift"]["reflex"]["max_tension"] = 200.0  # below "none": does not hold
+    del res["postural"]["3"]
+    doc = {**res, "claims": evaluate(res)}
+    write_table(doc, tmp_path / "results.md")
+    lines = [ln for ln in (tmp_path / "results.md").read_text().splitlines() if ln.startswith("- **")]
+    assert len(lines) == len(CLAIMS)
+    by_id = {ln.split("`")[1]: ln for ln in lines}
+    assert by_id["lift.reflex_raises_max_tension"].startswith("- **does not hold**")
+    assert "margin -34" in by_id["lift.reflex_raises_max_tension"]
+    assert by_id["postural.reflex_drifts_less"].startswith("- **not evaluated**")
+    assert by_id["protective.limit_never_with_reflex"].startswith("- **holds**")
+    assert "did not reach the joint angle limit" in by_id["protective.limit_never_with_reflex"]
