@@ -153,7 +153,7 @@ def evaluate_claim(claim: Claim, results: dict[str, Any]) -> dict[str, Any]:
     # margin > 0 when "s op r" holds: r - s for "<", s - r for ">"; the worst pair decides.
     sign = 1.0 if cmp.op == ">" else -1.0
     diffs = [sign * (nums[s] - nums[r]) for s in cmp.subjects for r in cmp.references]  # type: ignore[operator]
-    margin = min(diffs)
+    margin = min(diffs) + 0.0  # + 0.0: a tie is 0, never -0
     out["holds"] = bool(margin > 0)  # False for NaN (never converged in both: inf - inf)
     out["margin"] = margin if math.isfinite(margin) else None  # no finite margin to state
     return out
