@@ -127,17 +127,20 @@ def write_summary(summary: dict[str, Any], path: Path, command: str = "") -> Non
     if command:
         lines += [f"`{command}`", ""]
     lines += ["## The paper's claims", "",
-              "| claim | holds | fraction | margin mean [min, max] | comparison | paper |",
-              "|---|---|---|---|---|---|"]
+              "| claim | holds | fraction | margin mean [min, max] | fails in (seed, arm) | comparison "
+              "| paper |",
+              "|---|---|---|---|---|---|---|"]
     for cid, c in summary["claims"].items():
         frac = "—" if c["fraction"] is None else f"{c['fraction']:.2f}"
         held = f"{c['holds']}/{c['evaluated']}" + (f" ({c['not_evaluated']} not run)" if c["not_evaluated"]
                                                   else "")
         m = c["margin"]
         margin = f"{m['mean']:.3g} [{m['min']:.3g}, {m['max']:.3g}]" if m.get("n") else "—"
-        lines.append(f"| `{cid}` | {held} | {frac} | {margin} | {c['comparison']} | {c['wording']} |")
+        fails = " ".join(f"{seed}{limb[0].upper()}" for seed, limb in c["fails_in"]) or "—"
+        lines.append(f"| `{cid}` | {held} | {frac} | {margin} | {fails} | {c['comparison']} "
+                     f"| {c['wording']} |")
     lines += ["", "Margin: by how much the comparison holds (> 0) or fails (< 0), in the metric's unit, "
-              "for the closest pair of conditions.", ""]
+              "for the closest pair of conditions. Fails in: seed and arm (L left, R right).", ""]
     lines += ["## Metrics: mean ± sd [min, max] over the runs", ""]
     for name, conds in summary["metrics"].items():
         names = [m for m in next(iter(conds.values())) if m not in ("ticks", "muscle")]

@@ -126,7 +126,8 @@ def test_summarize_fractions_spread_and_trigger_margins(tmp_path: Path) -> None:
     assert s["triggers"]["protective"]["none"]["margin"] == {"n": 0}
     write_summary(s, tmp_path / "summary.md", command="musclenet experiment protective --seeds 0-3")
     md = (tmp_path / "summary.md").read_text()
-    assert "seeds 0-3" in md and "| `protective.limit_never_with_reflex` | 5/7 (1 not run) | 0.71 |" in md
+    assert "seeds 0-3" in md
+    assert "| `protective.limit_never_with_reflex` | 5/7 (1 not run) | 0.71 | — | 0L 0R |" in md
 
 
 def test_stats_and_quantiles() -> None:
