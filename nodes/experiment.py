@@ -31,6 +31,12 @@ from musclenet.protocol.messages import PlantInfo, ReflexParams
 
 WAIT_FOR = "left_arm,right_arm,posture,recorder,scenario"
 
+#: s a run's processes get to stop once the scenario has ended (at least; the launch file's
+#: grace period if longer). The launch file's 5 s is too short on a loaded machine: with a
+#: load average of ~20 on 2 cores the recorder, closing a 25 s recording, missed it in 4 of
+#: 30 runs whose traces were complete, and the launch then counts as failed.
+STOP_GRACE_S = 20.0
+
 
 def limb_args(cond: Condition, limb: str) -> tuple[str, ...]:
     args: list[str] = ["--limb", limb]
@@ -110,7 +116,8 @@ def run_limbs(exp: Experiment, cond: Condition, params: dict[str, float], limbs:
     (run_dir / "scenario.json").write_text(json.dumps(built["scenario"], indent=1))
     config = condition_config(base, exp, cond, params, built, run_dir, seed, physical)
     with (run_dir / "launch.log").open("w") as log:
-        supervisor = Supervisor(config, port=port, out=log, handle_signals=False)
+        supervisor = Supervisor(config, port=port, out=log, handle_signals=False,
+                                grace_period=max(config.grace_period, STOP_GRACE_S))
         if started is not None:
             started(supervisor)
         result = supervisor.run()
