@@ -10,6 +10,7 @@ terminal, one plain line per finished run otherwise).
 """
 from __future__ import annotations
 
+import json
 import re
 import sys
 import threading
@@ -138,6 +139,7 @@ class Done:
     error: str  # "" when the run succeeded (perhaps after retries)
     wall_s: float
     failed_attempts: list[str] = field(default_factory=list)  # the errors of the attempts that failed
+    reused: bool = False  # the outcome a previous run saved (--resume)
 
 
 #: (spec, base, plant options, hub port, started) -> outcome per arm; ``run_limbs`` by default.
@@ -145,18 +147,53 @@ Runner = Callable[[RunSpec, LaunchConfig, list[str], int, Callable[[Supervisor],
                   dict[str, LimbOutcome]]
 
 
+#: Written into a run's folder once it has been measured; ``--resume`` reuses it.
+OUTCOME_FILE = "outcome.json"
+
+
+def identity(spec: RunSpec, physical: list[str]) -> dict[str, Any]:
+    """Everything that decides a run's outcome, as JSON data (a reused outcome must match it)."""
+    return json.loads(json.dumps({"experiment": spec.exp.name, "condition": spec.cond.name,
+                                  "reflex": spec.cond.reflex, "params": spec.params, "seed": spec.seed,
+                                  "limbs": list(spec.limbs), "plant_set": list(physical)}))
+
+
+def save_outcome(spec: RunSpec, physical: list[str], outcomes: dict[str, LimbOutcome]) -> None:
+    doc = {"identity": identity(spec, physical),
+           "limbs": {lb: {"metrics": o.metrics, "triggers": o.triggers} for lb, o in outcomes.items()}}
+    tmp = spec.run_dir / (OUTCOME_FILE + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=1, default=float))
+    tmp.replace(spec.run_dir / OUTCOME_FILE)
+
+
+def saved_outcome(spec: RunSpec, physical: list[str]) -> dict[str, LimbOutcome] | None:
+    """The outcome a previous run of exactly this spec saved, or None (absent, unreadable, or
+    made with other parameters, seed, arms or plant options)."""
+    path = spec.run_dir / OUTCOME_FILE
+    try:
+        doc = json.loads(path.read_text())
+        if doc["identity"] != identity(spec, physical):
+            return None
+        return {lb: LimbOutcome(v["metrics"], v["triggers"]) for lb, v in doc["limbs"].items()}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+
+
 def _real_runner(spec: RunSpec, base: LaunchConfig, physical: list[str], port: int,
                  started: Callable[[Supervisor], None]) -> dict[str, LimbOutcome]:
-    return run_limbs(spec.exp, spec.cond, spec.params, spec.limbs, spec.run_dir, spec.seed, base,
-                     physical, port=port, started=started)
+    outcomes = run_limbs(spec.exp, spec.cond, spec.params, spec.limbs, spec.run_dir, spec.seed, base,
+                         physical, port=port, started=started)
+    save_outcome(spec, physical, outcomes)
+    return outcomes
 
 
 def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], workers: int = 1,
             report: Callable[[int, int, Done], None] | None = None, runner: Runner = _real_runner,
-            progress_bar: bool | None = None, retries: int = 0) -> list[Done]:
+            progress_bar: bool | None = None, retries: int = 0, resume: bool = False) -> list[Done]:
     """Run every spec, ``workers`` at a time; a failed run is tried again up to ``retries``
     times (a loaded machine can make a process miss its stop deadline; the failed attempt's
-    log is kept as ``launch.failed-N.log``), then reported, and the others go on.
+    log is kept as ``launch.failed-N.log``), then reported, and the others go on. ``resume``:
+    a run whose folder holds the saved outcome of exactly this spec is not run again.
 
     ``report(i, n, done)`` is called as each run ends (i-th of n). ``progress_bar``: a tqdm
     bar on stderr (default: when stderr is a terminal). Ctrl-C stops the runs under way and
@@ -180,6 +217,8 @@ def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], worke
                 mine.append(sup)
 
         errors: list[str] = []
+        if resume and (kept := saved_outcome(spec, physical)) is not None:
+            return Done(spec, kept, "", 0.0, reused=True)
         try:
             for attempt in range(retries + 1):
                 try:

@@ -124,6 +124,13 @@ def run_limbs(exp: Experiment, cond: Condition, params: dict[str, float], limbs:
     if result.exit_code != 0:
         raise RuntimeError(f"{exp.name}/{cond.name}: the launch failed ({result.reason}); "
                            f"see {run_dir / 'launch.log'}")
+    return measure(exp, cond, params, limbs, run_dir, physical)
+
+
+def measure(exp: Experiment, cond: Condition, params: dict[str, float], limbs: tuple[str, ...],
+            run_dir: Path, physical: list[str]) -> dict[str, LimbOutcome]:
+    """The metrics and triggers of each of ``limbs`` from a finished run's trace in ``run_dir``."""
+    built = exp.build(params, limbs[0])
     by_limb, events = load(run_dir)
     info = _plant_info(tuple(physical))
     t_first = first_event_time(exp, built, params)
@@ -178,6 +185,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="runs at once, each its own process network on its own hub port (default 1)")
     parser.add_argument("--retries", type=int, default=1,
                         help="times a failed run is tried again before it counts as failed (default 1)")
+    parser.add_argument("--resume", action="store_true",
+                        help="keep the runs already measured in --out with the same parameters, seed, "
+                             "arms and plant options (their outcome.json); run only the others")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="scenario parameter override, e.g. impact_force=80 impacts=3 mass=5")
     parser.add_argument("--plant-set", action="append", default=[], metavar="KEY=VALUE",
@@ -219,7 +229,7 @@ def run(args: argparse.Namespace) -> int:
               f"{args.workers} at a time", flush=True)
     done = exp_runs.execute(specs, base, args.plant_set, args.workers,
                             report=_print_run if single or not sys.stderr.isatty() else None,
-                            retries=args.retries)
+                            retries=args.retries, resume=args.resume)
     failed = [d for d in done if d.error]
     for d in done:
         for err in d.failed_attempts[:len(d.failed_attempts) - (1 if d.error else 0)]:
@@ -247,7 +257,8 @@ def run(args: argparse.Namespace) -> int:
     summary = summarize(results, triggers)
     summary["meta"] = {**_meta(args, overrides, None), "seeds": seeds,
                        "failed": [d.spec.label for d in failed],
-                       "retried": [d.spec.label for d in done if d.failed_attempts and not d.error]}
+                       "retried": [d.spec.label for d in done if d.failed_attempts and not d.error],
+                       "reused": [d.spec.label for d in done if d.reused]}
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
     write_summary(summary, out / "summary.md", command=" ".join(["musclenet", "experiment", *sys.argv[2:]]))
     print(f"done in {time.monotonic() - started:.0f} s ({len(failed)} of {len(done)} runs failed): "
@@ -274,7 +285,7 @@ def write_run(results: dict[str, Any], triggers: dict[str, Any], out: Path, meta
 
 def _print_run(i: int, n: int, d: Any) -> None:
     """One plain line per finished run: its metrics, or that it failed."""
-    head = f"[{i}/{n}] {d.spec.label} ({d.spec.cond.label})"
+    head = f"[{i}/{n}] {d.spec.label} ({d.spec.cond.label}){' kept from a previous run' if d.reused else ''}"
     if d.error:
         print(f"{head}: failed after {d.wall_s:.0f} s", flush=True)
         return

@@ -193,3 +193,30 @@ def test_a_failed_attempt_is_retried_and_its_log_kept(tmp_path: Path) -> None:
     assert bad.error == "RuntimeError: the launch failed (attempt 2)" and len(bad.failed_attempts) == 2
     assert (ok.spec.run_dir / "launch.failed-1.log").read_text() == "attempt 1"
     assert (ok.spec.run_dir / "launch.log").read_text() == "attempt 2"
+
+
+def test_resume_reuses_only_an_outcome_of_the_same_spec(tmp_path: Path) -> None:
+    base = LaunchConfig.from_file(default_deploy_dir() / "local.toml")
+    calls: list[int] = []
+
+    def runner(spec: exp_runs.RunSpec, _b: Any, physical: list[str], *_: Any) -> dict[str, LimbOutcome]:
+        calls.append(spec.seed)
+        out = _fake_outcome(spec)
+        spec.run_dir.mkdir(parents=True, exist_ok=True)
+        exp_runs.save_outcome(spec, physical, out)
+        return out
+
+    specs = exp_runs.plan(["protective"], {"reflex"}, {}, [0, 1], "left_arm", tmp_path, single=False)
+    first = exp_runs.execute(specs, base, [], runner=runner, progress_bar=False)
+    assert calls == [0, 1] and not any(d.reused for d in first)
+    again = exp_runs.execute(specs, base, [], runner=runner, progress_bar=False, resume=True)
+    assert calls == [0, 1] and all(d.reused for d in again)
+    assert [d.outcomes["left_arm"].metrics for d in again] == [d.outcomes["left_arm"].metrics for d in first]
+    exp_runs.execute(specs, base, ["k_stiff=20000"], runner=runner, progress_bar=False, resume=True)
+    assert calls == [0, 1, 0, 1]  # other plant options: run again
+    changed = exp_runs.plan(["protective"], {"reflex"}, {"impacts": 2}, [0], "left_arm", tmp_path,
+                            single=False)
+    exp_runs.execute(changed, base, ["k_stiff=20000"], runner=runner, progress_bar=False, resume=True)
+    assert calls == [0, 1, 0, 1, 0]  # other parameters: run again
+    (specs[1].run_dir / exp_runs.OUTCOME_FILE).write_text("{not json")
+    assert exp_runs.saved_outcome(specs[1], []) is None
