@@ -9,12 +9,15 @@ figures, ``results.md`` (ours next to the paper's) and ``results.json``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import json
 import platform
+import signal
 import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from importlib.metadata import version
 from pathlib import Path
@@ -227,9 +230,10 @@ def run(args: argparse.Namespace) -> int:
     if not single:
         print(f"{len(specs)} runs ({len(seeds)} seeds, {args.limb or 'the paper’s arm'}), "
               f"{args.workers} at a time", flush=True)
-    done = exp_runs.execute(specs, base, args.plant_set, args.workers,
-                            report=_print_run if single or not sys.stderr.isatty() else None,
-                            retries=args.retries, resume=args.resume)
+    with _sigterm_interrupts():
+        done = exp_runs.execute(specs, base, args.plant_set, args.workers,
+                                report=_print_run if single or not sys.stderr.isatty() else None,
+                                retries=args.retries, resume=args.resume)
     failed = [d for d in done if d.error]
     for d in done:
         for err in d.failed_attempts[:len(d.failed_attempts) - (1 if d.error else 0)]:
@@ -281,6 +285,25 @@ def write_run(results: dict[str, Any], triggers: dict[str, Any], out: Path, meta
     write_table(doc, out / "results.md")
     if figures:
         write_figures(results, out, figures_limb)
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """SIGTERM stops the batch as Ctrl-C does (the runs under way are stopped, their processes
+    ended). A batch started in the background by a shell ignores SIGINT, so this is how it is
+    stopped cleanly; without it SIGTERM would end this process and orphan the runs' processes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(_signum: int, _frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _print_run(i: int, n: int, d: Any) -> None:
