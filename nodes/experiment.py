@@ -230,10 +230,15 @@ def run(args: argparse.Namespace) -> int:
     if not single:
         print(f"{len(specs)} runs ({len(seeds)} seeds, {args.limb or 'the paper’s arm'}), "
               f"{args.workers} at a time", flush=True)
-    with _sigterm_interrupts():
-        done = exp_runs.execute(specs, base, args.plant_set, args.workers,
-                                report=_print_run if single or not sys.stderr.isatty() else None,
-                                retries=args.retries, resume=args.resume)
+    try:
+        with _sigterm_interrupts():
+            done = exp_runs.execute(specs, base, args.plant_set, args.workers,
+                                    report=_print_run if single or not sys.stderr.isatty() else None,
+                                    retries=args.retries, resume=args.resume)
+    except KeyboardInterrupt:
+        print("musclenet experiment: interrupted; the runs under way were stopped (measured runs keep "
+              "their outcome.json: --resume continues)", file=sys.stderr)
+        return 130
     failed = [d for d in done if d.error]
     for d in done:
         for err in d.failed_attempts[:len(d.failed_attempts) - (1 if d.error else 0)]:
