@@ -3,8 +3,14 @@
 Each condition runs the real process network of ``deploy/local.toml`` (plant in lockstep,
 both limb processes, posture, recorder, scenario) with a generated scenario, then metrics
 (``exp_metrics.py``) are computed from the run's trace. Writes into DIR: per condition
-``<exp>/<cond>/`` (recording.rrd, trace.npz, scenario.json, launch.log), ``<exp>.png``
-figures, ``results.md`` (ours next to the paper's) and ``results.json``.
+``<exp>/<cond>/`` (recording.rrd, trace.npz, scenario.json, launch.log, outcome.json),
+``<exp>.png`` figures, ``results.md`` (ours next to the paper's, and a line per claim of the
+paper, ``exp_claims.py``) and ``results.json``.
+
+With ``--seeds`` (more than one) or ``--limb both`` every condition runs per (seed, arm)
+(``exp_runs.py``: planning, parallel runs, retries, resume): per run
+``s<seed>/<arm>/<exp>/<cond>/``, per (seed, arm) ``s<seed>/<arm>/results.{json,md}``, and
+``summary.{json,md}`` over all of them (``exp_aggregate.py``).
 """
 from __future__ import annotations
 
