@@ -206,6 +206,7 @@ def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], worke
     ports = PortBook(base.network.host)
     running: set[Supervisor] = set()
     lock = threading.Lock()
+    interrupted = threading.Event()
 
     def one(spec: RunSpec) -> Done:
         t0 = time.monotonic()
@@ -215,10 +216,13 @@ def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], worke
             with lock:
                 running.add(sup)
                 mine.append(sup)
+                if interrupted.is_set():  # started just as the batch was interrupted
+                    sup.stop("interrupted")
 
         errors: list[str] = []
         if resume and (kept := saved_outcome(spec, physical)) is not None:
             return Done(spec, kept, "", 0.0, reused=True)
+        (spec.run_dir / OUTCOME_FILE).unlink(missing_ok=True)  # a new attempt: the old outcome is void
         try:
             for attempt in range(retries + 1):
                 try:
@@ -251,6 +255,7 @@ def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], worke
     except KeyboardInterrupt:
         pool.shutdown(wait=False, cancel_futures=True)
         with lock:
+            interrupted.set()
             for sup in running:
                 sup.stop("interrupted")
         raise
