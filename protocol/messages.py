@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
 from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar
 
@@ -24,7 +25,7 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Schema version spoken by this code: (major, minor). A different major is refused; a
 #: newer minor is accepted and its unknown fields are ignored.
-SCHEMA_VERSION: tuple[int, int] = (1, 1)
+SCHEMA_VERSION: tuple[int, int] = (1, 2)
 
 REFLEX_KINDS = ("stretch", "golgi", "reciprocal")
 TRIGGERS = ("tension", "velocity")
@@ -380,6 +381,19 @@ class PostureTarget(Message):
             raise SchemaError(f"feedback must be -1, 0 or 1, got {self.feedback}")
 
 
+def _tuple_of(msg: Message, name: str, kind: type, convert: Any) -> tuple:
+    """Field ``name`` of ``msg`` as a tuple of ``convert(x)``, every entry an instance of ``kind``
+    (numpy scalars included; bools are refused where numbers are expected)."""
+    value = getattr(msg, name)
+    if isinstance(value, (str, bytes)):
+        raise SchemaError(f"{msg.TYPE}.{name} must be a sequence, not a single {type(value).__name__}")
+    items = tuple(value)
+    bad = [x for x in items if not isinstance(x, kind) or (kind is not str and isinstance(x, bool))]
+    if bad:
+        raise SchemaError(f"{msg.TYPE}.{name} entries must be {convert.__name__}, got {bad[0]!r}")
+    return tuple(convert(x) for x in items)
+
+
 @dataclass(frozen=True, eq=False)
 class LimbInfo(Message):
     """One independently reflexing limb: its muscles, joints and their limits.
@@ -405,10 +419,16 @@ class LimbInfo(Message):
     spring_f0: float = wire("float", 0.0)  # N, same law
 
     def __post_init__(self) -> None:
+        # sequences given as lists (or numpy arrays) become tuples, as the decoder builds them,
+        # so a description equals its own wire round trip
+        for name in ("muscle_names", "joint_names"):
+            object.__setattr__(self, name, _tuple_of(self, name, str, str))
         n, m = len(self.muscle_names), len(self.joint_names)
+        object.__setattr__(self, "muscle_numbers", _tuple_of(self, "muscle_numbers", numbers.Integral, int))
+        for name in ("length_min", "length_max", "joint_lower", "joint_upper"):
+            object.__setattr__(self, name, _tuple_of(self, name, numbers.Real, float))
         for name, expected in (("muscle_numbers", n), ("length_min", n), ("length_max", n),
                                ("joint_lower", m), ("joint_upper", m)):
-            object.__setattr__(self, name, tuple(getattr(self, name)))
             if len(getattr(self, name)) != expected:
                 raise ArrayLengthError(
                     f"LimbInfo.{name} has {len(getattr(self, name))} entries, expected {expected}")
@@ -442,7 +462,12 @@ class LimbInfo(Message):
 
 @dataclass(frozen=True, eq=False)
 class PlantInfo(Message):
-    """Answer of the plant's ``info`` queryable: the robot, its rates, and the clock mode."""
+    """Answer of the plant's ``info`` queryable: the robot, its rates, and the clock mode.
+
+    ``robot`` is the robot segment of the keys the plant serves under. ``watchdog_s`` and
+    ``deadline_s`` (1.2) tell a probe the plant's watchdog and lockstep deadline; 0 means
+    "not told" (a 1.0/1.1 plant).
+    """
 
     TYPE: ClassVar[str] = "PlantInfo"
     robot: str = wire("name")
@@ -452,6 +477,8 @@ class PlantInfo(Message):
     clock: str = wire("name", "realtime")
     driver: str = wire("str", "")
     units: dict[str, str] = wire("dict[str,str]", None)
+    watchdog_s: float = wire("float", 0.0)  # s, commands older than this hold the limb; 0: not told
+    deadline_s: float = wire("float", 0.0)  # s, lockstep: longest wait for a tick's answers; 0: not told
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "limbs", tuple(self.limbs))
@@ -459,6 +486,9 @@ class PlantInfo(Message):
                                                                "angle": "rad", "time": "s"}))
         if self.control_hz <= 0 or self.physics_hz <= 0:
             raise SchemaError("rates must be > 0 Hz")
+        for name in ("watchdog_s", "deadline_s"):
+            _finite(getattr(self, name), name)
+        self._nonneg("watchdog_s", "deadline_s")
         if self.clock not in CLOCKS:
             raise SchemaError(f"PlantInfo.clock must be one of {CLOCKS}, not {self.clock!r}")
 

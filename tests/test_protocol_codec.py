@@ -5,6 +5,7 @@ import importlib.util
 import math
 import struct
 import sys
+import zlib
 from dataclasses import MISSING, fields
 from pathlib import Path
 from typing import Any
@@ -14,7 +15,7 @@ import numpy as np
 import pytest
 
 from musclenet.protocol import codec
-from musclenet.protocol.codec import MAX_MESSAGE_BYTES, decode, decode_as, encode, unpack
+from musclenet.protocol.codec import MAX_MESSAGE_BYTES, decode, decode_as, encode, pack_body, unpack
 from musclenet.protocol.errors import (
     ArrayLengthError,
     NonFiniteError,
@@ -60,6 +61,10 @@ def raw(data: bytes) -> dict[str, Any]:
 
 
 def pack(body: Any) -> bytes:
+    """msgpack of ``body``; a map is sealed with a fresh ``crc`` (as a 1.2 sender would), so
+    the test sees the error of what it changed, not a crc mismatch."""
+    if isinstance(body, dict):
+        return pack_body(dict(body))
     return msgpack.packb(body, use_bin_type=True)
 
 
@@ -119,12 +124,15 @@ def test_decode_accepts_any_buffer(buffer: Any) -> None:
 def test_sensor_frame_layout_is_as_documented() -> None:
     """Independent of the codec: the envelope, key order and float64 bin encoding."""
     golden = GEN.fixture_path("SensorFrame").read_bytes()
-    assert golden[0] == 0x8B  # fixmap of 11 entries: type, v + 9 fields
+    assert golden[0] == 0x8C  # fixmap of 12 entries: type, v + 9 fields + crc
     body = msgpack.unpackb(golden, raw=False)
     assert list(body) == ["type", "v", "limb", "seq", "t", "stamp_ns", "tension", "length",
-                          "joint_angle", "ref_length", "base_seq"]
+                          "joint_angle", "ref_length", "base_seq", "crc"]
     assert body["type"] == "SensorFrame"
-    assert body["v"] == [1, 1] == list(SCHEMA_VERSION)
+    assert body["v"] == [1, 2] == list(SCHEMA_VERSION)
+    # the crc entry closes the message: fixstr "crc", uint32, CRC-32 of every byte before it
+    assert golden[-9:-4] == b"\xa3crc\xce"
+    assert body["crc"] == zlib.crc32(golden[:-9]) == int.from_bytes(golden[-4:], "big")
     assert body["tension"] == f8(20.0, 35.5, -1.25)
     assert body["length"] == f8(0.25, 0.3125, 0.2)
     assert body["joint_angle"] == f8(0.5, -0.125)
@@ -455,6 +463,18 @@ def test_missing_field_inside_nested_limb_info() -> None:
         decode(pack(body))
 
 
+def test_a_1_1_plant_info_decodes_with_the_1_2_fields_unknown() -> None:
+    """PlantInfo.watchdog_s / deadline_s came in 1.2; a 1.1 plant's info decodes them as 0 (not told)."""
+    body = ref_body("PlantInfo")
+    assert (body["watchdog_s"], body["deadline_s"]) == (0.25, 1.5)
+    del body["watchdog_s"], body["deadline_s"]
+    body["v"] = [1, 1]
+    info = decode_as(pack(body), PlantInfo)
+    assert (info.watchdog_s, info.deadline_s) == (0.0, 0.0) and info.robot == "musashi"
+    with pytest.raises(SchemaError, match="watchdog_s must be >= 0"):
+        decode(pack({**ref_body("PlantInfo"), "watchdog_s": -0.1}))
+
+
 def test_required_fields_are_the_documented_ones() -> None:
     """A change here is a major version bump (see docs/protocol.md)."""
     assert _required("SensorFrame") == ["limb", "seq", "t", "stamp_ns", "tension", "length", "joint_angle",
@@ -492,7 +512,10 @@ def test_integer_valued_float_on_the_wire_is_accepted() -> None:
 def test_float32_on_the_wire_is_accepted() -> None:
     body = ref_body("SensorFrame")
     body["t"] = 0.5
+    del body["crc"]
+    body["crc"] = 0xFFFFFFFF
     data = msgpack.packb(body, use_bin_type=True, use_single_float=True)
+    data = data[:-4] + zlib.crc32(data[:-9]).to_bytes(4, "big")  # sealed as a float32 sender would
     assert decode_as(data, SensorFrame).t == 0.5
 
 

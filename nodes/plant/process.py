@@ -14,11 +14,19 @@ process disappears (liveliness) is held at once (``controller_lost``). A limb th
 ``--miss-limit`` lockstep deadlines in a row is no longer waited for (``unresponsive``).
 ``--on-unresponsive`` says what then happens to the run: ``continue`` (default; event
 ``run_continues``) or ``stop`` (event ``run_stopping``, exit code 3).
+
+A command or base is taken only if its ``t`` is tick ``seq``'s time and its seq comes next
+for its limb's stream without passing the plant's own tick (``StreamOrder`` with the tick as
+horizon: nothing can answer a frame not yet published). Disturbance requests wait in a
+``DisturbanceQueue`` (which refuses undeclared limbs, copies and floods).
+
+A lockstep plant starts ticking once the ``--wait-for`` nodes are up or, without
+``--wait-for``, once its first controller registered; until then it idles. Lockstep is for
+simulation: real hardware does not wait for the network, so run it ``realtime``.
 """
 from __future__ import annotations
 
 import argparse
-import heapq
 import json
 import time
 from dataclasses import dataclass, field
@@ -26,9 +34,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from musclenet.nodes.plant.controllers import ControllerRegistry
+from musclenet.nodes.plant.disturbance_queue import DisturbanceQueue
 from musclenet.nodes.plant.gate import CommandGate, CommandRejected
-from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription
-from musclenet.plant.registry import DriverSpecError, make_driver, parse_sets
+from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription, steps_per_tick
+from musclenet.plant.registry import BUILTIN, DriverSpecError, make_driver, parse_sets
 from musclenet.protocol import keys
 from musclenet.protocol.messages import (
     BaseReference,
@@ -41,6 +50,7 @@ from musclenet.protocol.runtime.inbox import ChannelInbox, Inbox, Received
 from musclenet.protocol.runtime.loop_monitor import LoopMonitor
 from musclenet.protocol.runtime.node import NodeRuntime
 from musclenet.protocol.session import add_network_arguments, network_options
+from musclenet.protocol.stream_order import StreamOrder, tick_time_agrees
 
 CLOCKS = ("realtime", "lockstep")
 UNRESPONSIVE_POLICIES = ("continue", "stop")
@@ -50,6 +60,8 @@ EXIT_CONTROLLER_FAILED = 3
 OVERRUN_PERIODS = 10
 #: the loop not ticking for this long is a stall, reported from the loop monitor's thread
 STALL_S = 1.0
+#: exit code of a plant whose driver raised DriverError while running
+EXIT_DRIVER_FAILED = 5  # (4 is the loop monitor's EXIT_STUCK)
 
 
 @dataclass
@@ -82,6 +94,8 @@ class LimbChannel:
     #: realtime watchdog: wall time of the first frame published after the newest command
     #: (None: none yet), from which the limb's silence counts
     silent_since: float | None = None
+    commands: StreamOrder = field(default_factory=StreamOrder)  # order of its commands' seqs
+    bases: StreamOrder = field(default_factory=StreamOrder)  # ... and of its bases'
 
 
 class TickTimes:
@@ -138,8 +152,7 @@ class Plant:
         self.dt = 1.0 / self.desc.control_hz
         self.stats = TickStats()
         self.limbs: dict[str, LimbChannel] = {}
-        self._disturbances: list[tuple[float, int, DisturbanceRequest]] = []
-        self._dist_counter = 0
+        self._disturbances = DisturbanceQueue(lb.name for lb in self.desc.limbs)
         self.exit_code = 0
         #: --latency-log: one (limb index, seq, frame_stamp_ns, recv_ns, take_ns, n_active) per
         #: taken command; None when off (the only cost then is one ``is not None`` per command)
@@ -152,9 +165,41 @@ class Plant:
         self.monitor: LoopMonitor | None = None
 
     def info(self) -> PlantInfo:
-        return PlantInfo(robot=self.desc.robot, limbs=self.desc.limbs, control_hz=self.desc.control_hz,
-                         physics_hz=self.desc.physics_hz, clock=self.cfg.clock,
-                         driver=type(self.driver).__name__)
+        """``robot`` is the key segment served under (``--robot``); the driver's own name for the
+        robot, when different, is in ``driver``."""
+        driver = type(self.driver).__name__
+        if self.desc.robot != self.rt.opts.robot:
+            driver += f" (robot {self.desc.robot})"
+        lockstep = self.cfg.clock == "lockstep"
+        return PlantInfo(robot=self.rt.opts.robot, limbs=self.desc.limbs, control_hz=self.desc.control_hz,
+                         physics_hz=self.desc.physics_hz, clock=self.cfg.clock, driver=driver,
+                         watchdog_s=self.cfg.watchdog_s, deadline_s=self.cfg.deadline_s if lockstep else 0.0)
+
+    def _announce_keys(self) -> None:
+        """Say where the robot is served, and warn when that is not the driver's name for it."""
+        prefix = f"{self.rt.opts.root}/{self.rt.opts.robot}"
+        print(f"[plant] serving {type(self.driver).__name__} under {prefix}/ (info: {prefix}/{keys.PLANT}/"
+              f"{keys.INFO}; other nodes need --robot {self.rt.opts.robot})", flush=True)
+        if self.desc.robot != self.rt.opts.robot:
+            print(f"[plant] warning: the driver calls its robot {self.desc.robot!r}, but it is served as "
+                  f"{self.rt.opts.robot!r} (--robot): start the other nodes and `musclenet conformance` "
+                  f"with --robot {self.rt.opts.robot}, or this plant with --robot {self.desc.robot}",
+                  flush=True)
+
+    def _wait_for_first_controller(self) -> bool:
+        """Lockstep without ``--wait-for``: idle until a controller registers (tick 0 waits for it).
+
+        Without one a lockstep plant would step as fast as it can, a full core for nothing.
+        Returns False if stopped while waiting. Polls the registry every 50 ms.
+        """
+        print("[plant] lockstep: waiting for a first controller (a node whose info answers "
+              "command:<limb> or base:<limb>) before tick 0", flush=True)
+        while not self.rt.stop:
+            self._poll_registry()
+            if self._owed(0):
+                return True
+            self.rt.stop.wait(0.05)
+        return False
 
     # -- setup ------------------------------------------------------------------------------
     def _setup(self, first: dict[str, np.ndarray]) -> None:
@@ -207,6 +252,7 @@ class Plant:
             if change.info is None:
                 self.rt.event("node_down", f"{change.kind}/{change.name} went away", "warn", seq=seq, t=t)
                 if change.name in self.limbs:
+                    self.limbs[change.name].commands.reset()  # a new process starts a new chain
                     self._hold(self.limbs[change.name], "controller_lost", seq, t)
                     self._controller_failed(f"{change.kind}/{change.name} went away", seq, t)
             else:
@@ -255,7 +301,11 @@ class Plant:
             self.stats.rejected_commands += 1
             self.rt.bad_input("command", rx.key, exc, seq=seq, t=t)
             return None
-        if (lockstep and cmd.seq != seq) or cmd.seq <= ch.last_seq:
+        if not tick_time_agrees(cmd.seq, cmd.t, self.desc.control_hz):
+            self.rt.bad_input("command", rx.key, f"t {cmd.t!r} is not tick {cmd.seq}'s time", seq=seq, t=t)
+            return None
+        if not ch.commands.check(cmd.seq, time.monotonic(), horizon=seq).accepted \
+                or (lockstep and cmd.seq != seq) or cmd.seq <= ch.last_seq:
             self.stats.stale_commands += 1
             self.rt.counters["stale_commands"] += 1
             return None
@@ -286,7 +336,14 @@ class Plant:
         if ch is None or not rx.key.endswith(f"/{base.limb}/{keys.BASE}"):
             self.rt.bad_input("base", rx.key, f"base for {base.limb!r} on the wrong key", seq=seq, t=t)
             return None
-        ch.base_seq = max(ch.base_seq, base.seq)
+        if not tick_time_agrees(base.seq, base.t, self.desc.control_hz):
+            self.rt.bad_input("base", rx.key, f"t {base.t!r} is not tick {base.seq}'s time", seq=seq, t=t)
+            return None
+        verdict = ch.bases.check(base.seq, time.monotonic(), horizon=seq)
+        if not verdict.accepted:
+            self.rt.bad_input("base", rx.key, f"{verdict.value} seq {base.seq} (tick {seq})", seq=seq, t=t)
+            return None
+        ch.base_seq = base.seq
         return base
 
     def _take_answer(self, rx: Received, seq: int, t: float, lockstep: bool) -> tuple[str, str] | None:
@@ -343,7 +400,9 @@ class Plant:
         while not self.rt.stop:
             self._beat()
             remaining = wall_deadline - time.monotonic()
-            if remaining <= 0:
+            if remaining <= 0:  # late (a slow driver): take what came, without waiting
+                for rx in self.answers.drain():
+                    self._take_answer(rx, seq, t, lockstep=False)
                 break
             rx = self.answers.get(timeout=remaining)
             if rx is not None:
@@ -376,11 +435,10 @@ class Plant:
     def _apply_disturbances(self, seq: int, t: float) -> None:
         for rx in self.requests.drain():
             req = self.rt.decode_or_count(rx, DisturbanceRequest, "disturbance")
-            if req is not None:
-                self._dist_counter += 1
-                heapq.heappush(self._disturbances, (req.t_apply, self._dist_counter, req))
-        while self._disturbances and self._disturbances[0][0] <= t + 1e-12:
-            _, _, req = heapq.heappop(self._disturbances)
+            why = None if req is None else self._disturbances.offer(req)
+            if why is not None:
+                self.rt.bad_input("disturbance", rx.key, why, seq=seq, t=t)
+        for req in self._disturbances.due(t):
             try:
                 self.driver.disturb(Disturbance(kind=req.kind, limb=req.limb, params=dict(req.params)))
             except (DriverError, ValueError, KeyError) as exc:
@@ -416,10 +474,14 @@ class Plant:
             self._setup({name: refs0.get(name, np.asarray(self.desc.limb(name).length_max)) for name in
                          (lb.name for lb in self.desc.limbs)})
             self.rt.announce()
+            self._announce_keys()
             if not self._wait_for_nodes():
                 return 0 if self.rt.stop else 1  # stopped while waiting is a clean stop
+            if lockstep and not self.cfg.wait_for and not self._wait_for_first_controller():
+                return 0
             print(f"[plant] running {self.cfg.clock} at {self.desc.control_hz:g} Hz control, "
-                  f"{self.desc.physics_hz:g} Hz physics, limbs {list(self.limbs)}", flush=True)
+                  f"{self.desc.physics_hz:g} Hz physics, limbs {list(self.limbs)} on "
+                  f"{self.rt.opts.root}/{self.rt.opts.robot}", flush=True)
             seq, states = 0, first
             wall0 = time.monotonic()
             cpu0 = time.process_time()
@@ -458,6 +520,11 @@ class Plant:
                           f"{time.monotonic() - wall0:.2f} s wall)" +
                           (f" by {self.rt.stop.signal_name}" if self.rt.stop.signal_name else ""))
             self.rt.maybe_status(seq * self.dt, force=True)
+            return self.exit_code
+        except DriverError as exc:  # the robot failed (e.g. a bus timeout): stop cleanly, say why
+            self.rt.event("driver_error", f"{type(exc).__name__}: {exc}; stopping after {self.stats.ticks} "
+                          "ticks", "error", t=self.stats.ticks * self.dt)
+            self.exit_code = EXIT_DRIVER_FAILED
             return self.exit_code
         finally:
             if self.monitor is not None:
@@ -522,10 +589,13 @@ class Plant:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--driver", default="mujoco",
-                        help="driver: 'mujoco' (default), 'mock', or 'package.module:Class'")
+                        help="driver: a built-in (" + ", ".join(BUILTIN) + "; default mujoco) or "
+                             "'package.module:Class' (installed, or found in the working directory); "
+                             "see docs/drivers.md")
     parser.add_argument("--clock", choices=CLOCKS, default="realtime",
-                        help="realtime: paced to the wall clock; lockstep: step when every "
-                             "registered controller answered the tick (default: realtime)")
+                        help="realtime: paced to the wall clock (hardware); lockstep: step when every "
+                             "registered controller answered the tick, from the first controller's "
+                             "registration (or --wait-for) on (simulation; default: realtime)")
     parser.add_argument("--control-hz", type=float, default=None,
                         help="control (sensor frame / command) rate; default: the driver's (500 Hz)")
     parser.add_argument("--physics-hz", type=float, default=None,
@@ -547,7 +617,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=0.0,
                         help="stop after this many simulated seconds (default: run until stopped)")
     parser.add_argument("--wait-for", default="",
-                        help="comma-separated node names that must be up before tick 0")
+                        help="comma-separated node names that must be up before tick 0 (lockstep "
+                             "without it: the first controller that registers)")
     parser.add_argument("--wait-timeout", type=float, default=30.0,
                         help="seconds to wait for --wait-for nodes (default 30)")
     parser.add_argument("--latency-log", default="", metavar="FILE",
@@ -563,6 +634,8 @@ def run(args: argparse.Namespace) -> int:
         if getattr(args, name) is not None:
             options[name] = str(getattr(args, name))
     try:
+        if args.control_hz is not None and args.physics_hz is not None:
+            steps_per_tick(args.control_hz, args.physics_hz)  # refuse e.g. 100 Hz physics for 500 Hz ticks
         driver = make_driver(args.driver, options)
     except (DriverSpecError, ValueError, DriverError) as exc:
         print(f"musclenet plant: {exc}", flush=True)
@@ -582,4 +655,8 @@ def run(args: argparse.Namespace) -> int:
     with NodeRuntime(opts, keys.PLANT, keys.PLANT, info=info) as rt:
         rt.stop.install()
         plant = Plant(driver, rt, config)
-        return plant.run()
+        try:
+            return plant.run()
+        except DriverError as exc:  # configure() / activate() failed (errors while running are events)
+            print(f"musclenet plant: the driver could not start: {type(exc).__name__}: {exc}", flush=True)
+            return EXIT_DRIVER_FAILED
