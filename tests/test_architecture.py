@@ -29,7 +29,9 @@ def test_every_subpackage_is_in_the_wheel_list() -> None:
             on_disk.add(".".join([name, *rel]))
     missing = on_disk - listed
     assert missing == set(), f"folders with __init__.py missing from pyproject packages: {missing}"
-    assert listed - on_disk == set(), f"packages listed without a folder: {listed - on_disk}"
+    # "musclenet" itself is entry/ (only __main__.py, for `python -m musclenet`): a namespace
+    assert (ROOT / "entry" / "__main__.py").is_file() and not (ROOT / "entry" / "__init__.py").exists()
+    assert listed - on_disk == {"musclenet"}, f"packages listed without a folder: {listed - on_disk}"
 
 
 def test_no_folder_of_modules_lacks_an_init() -> None:
