@@ -37,7 +37,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
                "record every stream of a robot to Rerun (.rrd, live viewer)"),
     "bench": ("musclenet.nodes.lab.bench.cli",
               "measure the reflex loop (latency, lockstep speed, scaling) -> JSON"),
-    "conformance": ("musclenet.plant.conformance.network",
+    "conformance": ("musclenet.plant.conformance.cli",
                     "check a running plant against the protocol"),
 }
 

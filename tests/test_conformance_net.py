@@ -14,7 +14,8 @@ import numpy as np
 
 from musclenet.nodes.scenario.trace import Trace
 from musclenet.plant.conformance.checks import format_table
-from musclenet.plant.conformance.network import PlantRun, ProbeConfig, check_plant_process
+from musclenet.plant.conformance.harness import PlantRun, check_plant_process
+from musclenet.plant.conformance.probe import ProbeConfig
 from musclenet.protocol.messages import SensorFrame
 from musclenet.protocol.runtime.children import free_port
 

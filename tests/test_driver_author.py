@@ -15,7 +15,8 @@ import pytest
 from net_helpers import free_port, network, register_controller
 
 from musclenet.plant.conformance.checks import check_driver, format_table, plant_info_issues
-from musclenet.plant.conformance.network import PlantRun, ProbeConfig, check_plant_process
+from musclenet.plant.conformance.harness import PlantRun, check_plant_process
+from musclenet.plant.conformance.probe import ProbeConfig
 from musclenet.plant.driver import LimbDescription, RobotDescription, steps_per_tick
 from musclenet.plant.drivers.mock import MockDriver
 from musclenet.plant.registry import DriverSpecError, resolve
@@ -37,9 +38,9 @@ def test_resolve_says_what_is_wrong_with_the_name() -> None:
                                               r"\['MockDriver'\]"):
         resolve("musclenet.plant.drivers.mock:MockDrive")
     with pytest.raises(DriverSpecError, match="is a function, not a class"):
-        resolve("musclenet.plant.drivers:resolve")
+        resolve("musclenet.plant.registry:resolve")
     with pytest.raises(DriverSpecError, match="does not derive from musclenet.plant.driver.Driver"):
-        resolve("musclenet.plant.drivers:DriverSpecError")
+        resolve("musclenet.plant.registry:DriverSpecError")
     with pytest.raises(DriverSpecError, match="No module named 'no_such_lab'"):
         resolve("no_such_lab.driver:X")
 

@@ -2,8 +2,8 @@
 
 Two users:
 
-* ``musclenet conformance`` (``plant/conformance/network.py``) watches a running plant over Zenoh and
-  feeds what it saw (PlantInfo, sensor frames, events) to the ``*_issues`` / ``*_verdict``
+* ``musclenet conformance`` (``cli.py``, ``probe.py``) watches a running plant over Zenoh
+  and feeds what it saw (PlantInfo, sensor frames, events) to the ``*_issues`` / ``*_verdict``
   functions here.
 * A lab's pytest file calls ``check_driver(MyDriver)`` (or a factory) to exercise a Python
   driver directly through the ``Driver`` interface, then ``assert_passed(results)``::
