@@ -29,9 +29,10 @@ EVENTS = "events"  # node -> anyone: NodeEvent (watchdog, param change, errors, 
 INFO = "info"  # queryable: PlantInfo / NodeInfo
 DISTURBANCE = "disturbance"  # anyone -> plant: DisturbanceRequest
 STATUS = "status"  # node -> anyone: NodeStatus (counters), about 1 Hz
+POSES = "poses"  # plant -> anyone: BodyPoses (optional, a few per simulated second)
 
 LIMB_STREAMS = frozenset({SENSORS, COMMAND, BASE, REFLEX, PARAMS, PARAMS_SET, TARGET, EVENTS})
-NODE_STREAMS = frozenset({INFO, DISTURBANCE, STATUS, EVENTS})
+NODE_STREAMS = frozenset({INFO, DISTURBANCE, STATUS, EVENTS, POSES})
 PLANT = "plant"
 ALIVE = "alive"
 RESERVED_SEGMENTS = frozenset({PLANT, ALIVE, "posture", "recorder", "scenario", "launcher"})

@@ -24,7 +24,7 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Schema version spoken by this code: (major, minor). A different major is refused; a
 #: newer minor is accepted and its unknown fields are ignored.
-SCHEMA_VERSION: tuple[int, int] = (1, 1)
+SCHEMA_VERSION: tuple[int, int] = (1, 2)
 
 REFLEX_KINDS = ("stretch", "golgi", "reciprocal")
 TRIGGERS = ("tension", "velocity")
@@ -531,8 +531,42 @@ class NodeStatus(Message):
         object.__setattr__(self, "counters", dict(self.counters or {}))
 
 
+@dataclass(frozen=True, eq=False)
+class BodyPoses(Message):
+    """Plant -> anyone (the recorder), optional, a few times per simulated second: where the
+    robot's rigid bodies are at sim time ``t`` (tick ``seq``), in the world frame.
+
+    Body ``i`` is named ``bodies[i]`` and sits at ``pos[3i:3i+3]`` (m) with orientation
+    ``quat[4i:4i+4]`` (unit quaternion, w x y z: MuJoCo's ``xpos``/``xquat``). A driver that
+    cannot measure its bodies (a real robot) sends none; viewers then pose the model from the
+    frames' joint angles. Since schema 1.2.
+    """
+
+    TYPE: ClassVar[str] = "BodyPoses"
+    seq: int = wire("int")
+    t: float = wire("float")
+    stamp_ns: int = wire("int")
+    bodies: tuple[str, ...] = wire("str[]")
+    pos: FloatArray = wire("f8[]")  # m, 3 per body
+    quat: FloatArray = wire("f8[]")  # w x y z, 4 per body
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "bodies", tuple(self.bodies))
+        self._arrays("pos", "quat")
+        n = len(self.bodies)
+        if len(self.pos) != 3 * n or len(self.quat) != 4 * n:
+            raise ArrayLengthError(f"BodyPoses: {n} bodies need {3 * n} pos and {4 * n} quat values, "
+                                   f"got {len(self.pos)} and {len(self.quat)}")
+        norms = np.linalg.norm(self.quat.reshape(-1, 4), axis=1)
+        if n and not np.all(np.abs(norms - 1.0) < 1e-6):
+            raise SchemaError(f"BodyPoses.quat must be unit quaternions, norms {norms.round(6).tolist()}")
+        self._nonneg("seq")
+        _finite(self.t, "t")
+
+
 MESSAGE_TYPES: dict[str, type[Message]] = {
     cls.TYPE: cls
     for cls in (SensorFrame, MuscleCommand, BaseReference, ReflexEvent, DisturbanceRequest,
-                ReflexParams, PostureTarget, LimbInfo, PlantInfo, NodeInfo, NodeEvent, NodeStatus)
+                ReflexParams, PostureTarget, LimbInfo, PlantInfo, NodeInfo, NodeEvent, NodeStatus,
+                BodyPoses)
 }

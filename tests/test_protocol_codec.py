@@ -124,7 +124,7 @@ def test_sensor_frame_layout_is_as_documented() -> None:
     assert list(body) == ["type", "v", "limb", "seq", "t", "stamp_ns", "tension", "length",
                           "joint_angle", "ref_length", "base_seq"]
     assert body["type"] == "SensorFrame"
-    assert body["v"] == [1, 1] == list(SCHEMA_VERSION)
+    assert body["v"] == [1, 2] == list(SCHEMA_VERSION)
     assert body["tension"] == f8(20.0, 35.5, -1.25)
     assert body["length"] == f8(0.25, 0.3125, 0.2)
     assert body["joint_angle"] == f8(0.5, -0.125)

@@ -29,7 +29,7 @@ def test_key_round_trip(limb: str, stream: str) -> None:
 
 def test_stream_constants_are_the_documented_names() -> None:
     limb_streams = {"sensors", "command", "base", "reflex", "params", "params_set", "target", "events"}
-    node_streams = {"info", "disturbance", "status", "events"}
+    node_streams = {"info", "disturbance", "status", "events", "poses"}
     assert limb_streams == keys.LIMB_STREAMS
     assert node_streams == keys.NODE_STREAMS
     assert (keys.DEFAULT_ROOT, keys.DEFAULT_ROBOT) == ("musclenet", "musashi")
