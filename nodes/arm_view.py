@@ -1,11 +1,20 @@
-"""The recorder's 3D view: MuJoCo forward kinematics of the plant model from frame angles.
+"""The recorder's 3D view: the plant model's bodies and tendons, posed as the plant has them.
 
-The recorder never steps physics: it writes each limb's SensorFrame ``joint_angle`` into
-``qpos``, runs ``mj_fwdPosition`` at most ``rate_hz`` times per simulated second, and logs
+Static, once PlantInfo is known: every visible geom of the MJCF as a Rerun primitive under its
+body's entity (``body_geometry.py``). Per update, at most ``rate_hz`` times per simulated second:
 
-    {robot}/arms/links     LineStrips3D, parent body -> body for every body not on the world
-    {robot}/arms/joints    Points3D at the limbs' joint anchors
-    {robot}/arms/tendons   LineStrips3D, each tendon's wrap path, colored by its tension
+    {robot}/arms/bodies/{body}          Transform3D: the body's world pose, one entity per body
+    {robot}/arms/bodies/{body}/{geom}   the body's geoms (static, in the body's frame)
+    {robot}/arms/tendons                LineStrips3D, each tendon's wrap path, coloured by the
+                                        tension of its muscle on ``TENSION_COLORMAP`` (0 N to the
+                                        limb's ``max_tension``, stated in the 3D view's name)
+
+Poses come from the plant's optional BodyPoses stream (``poses``) when it sends one: the
+simulation's own ``xpos``/``xquat``, free bodies (the disturbance objects) included. Until one
+arrives, and for drivers that send none (a real robot), the bodies are posed by forward
+kinematics of the frames' ``joint_angle`` (``update``): bodies that no limb joint moves stay
+where the model puts them. Tendon paths always come from that forward kinematics (the frames'
+angles carry the potentiometer noise, ~0.002 rad).
 
 Joint names in PlantInfo may be the model's names or the names without a limb prefix
 (``E_p`` for ``l_E_p``); ``_find_joint`` tries both. ``ArmView.load`` returns ``None`` and a
@@ -22,9 +31,31 @@ import numpy as np
 import numpy.typing as npt
 import rerun as rr
 
-from musclenet.protocol.messages import LimbInfo, PlantInfo, SensorFrame
+from musclenet.nodes.body_geometry import BodyShapes, body_shapes, xyzw
+from musclenet.protocol.messages import BodyPoses, LimbInfo, PlantInfo, SensorFrame
 
 FloatArray = npt.NDArray[np.float64]
+
+#: Tendon colour by tension / max_tension: blue (slack) - cyan - green - yellow - red (f_max);
+#: bright at both ends, so every tendon stays visible on the viewer's dark background.
+TENSION_COLORMAP: tuple[tuple[int, int, int], ...] = (
+    (40, 110, 255), (0, 200, 210), (110, 215, 60), (255, 205, 0), (230, 30, 30))
+TENSION_COLORMAP_TEXT = "blue 0 N → cyan → green → yellow → red f_max"
+
+
+def tension_color(tension: float, max_tension: float) -> tuple[int, int, int]:
+    """``TENSION_COLORMAP`` at ``tension / max_tension`` (clipped to 0..1), linearly interpolated."""
+    x = float(np.clip(tension / max_tension, 0.0, 1.0)) * (len(TENSION_COLORMAP) - 1)
+    i = min(int(x), len(TENSION_COLORMAP) - 2)
+    a, b, w = TENSION_COLORMAP[i], TENSION_COLORMAP[i + 1], x - i
+    return tuple(int(round(ca + (cb - ca) * w)) for ca, cb in zip(a, b, strict=True))  # type: ignore[return-value]
+
+
+def body_part(name: str, index: int) -> str:
+    """The entity segment of body ``index``: its name made path-safe, ``world`` for body 0."""
+    if index == 0:
+        return "world"
+    return "".join(c if c.isalnum() or c in "_-" else "_" for c in name) or f"body{index}"
 
 
 def default_model_path() -> Path:
@@ -61,7 +92,7 @@ class _LimbMap:
 
 @dataclass
 class ArmView:
-    """Forward kinematics of the model; ``update`` returns the 3D logs due at a frame."""
+    """The model's bodies and tendons; ``update``/``poses`` return the 3D logs due now."""
 
     model: Any
     data: Any
@@ -70,7 +101,12 @@ class ArmView:
     tendon_owner: dict[int, tuple[str, int]]  # tendon id -> (limb, muscle index)
     rate_hz: float = 30.0
     warnings: list[str] = field(default_factory=list)
+    shapes: BodyShapes = field(default_factory=BodyShapes)
+    #: what poses the bodies: "joint angles" until the first BodyPoses, then "BodyPoses"
+    posed_by: str = "joint angles"
+    unknown_bodies: set[str] = field(default_factory=set)
     _next_t: float = -1.0
+    _body_index: dict[str, int] = field(default_factory=dict)
 
     @classmethod
     def load(cls, info: PlantInfo, robot: str, path: Path | None = None,
@@ -101,8 +137,32 @@ class ArmView:
                                         max_tension=max(limb.max_tension, 1e-6))
         if not limbs:
             return None, warnings + ["3D view off: no limb's joints found in the model"]
-        view = cls(model, data, robot, limbs, _tendon_owners(model, info), rate_hz, warnings)
+        shapes = body_shapes(model)
+        if shapes.skipped:
+            warnings.append(f"3D view: geoms not drawn (no primitive for them): {', '.join(shapes.skipped)}")
+        mujoco.mj_fwdPosition(model, data)
+        view = cls(model, data, robot, limbs, _tendon_owners(model, info), rate_hz, warnings, shapes)
+        view._body_index = {model.body(b).name: b for b in range(1, model.nbody)}
         return view, warnings
+
+    @property
+    def base(self) -> str:
+        return f"{self.robot}/arms"
+
+    def body_path(self, b: int) -> str:
+        """The entity of body ``b`` (its Transform3D; its geoms are children)."""
+        return f"{self.base}/bodies/{body_part(self.model.body(b).name, b)}"
+
+    def max_tension(self) -> float:
+        """The top of the tendon colour scale: the largest ``max_tension`` of the drawn limbs (N)."""
+        return max(lm.max_tension for lm in self.limbs.values())
+
+    def statics(self) -> list[tuple[str, Any]]:
+        """What is logged once: axes convention and every body's geoms in its own frame."""
+        out: list[tuple[str, Any]] = [(self.base, rr.ViewCoordinates.RIGHT_HAND_Z_UP)]
+        for b, items in sorted(self.shapes.shapes.items()):
+            out += [(f"{self.body_path(b)}/{name}", shape) for name, shape in items]
+        return out
 
     def update(self, limb: str, frame: SensorFrame) -> list[tuple[str, Any]]:
         """Take ``frame``'s angles; if a 1/rate_hz sim-time step has passed, return the logs."""
@@ -116,23 +176,32 @@ class ArmView:
         self._next_t = frame.t + 1.0 / self.rate_hz
         return self.draw()
 
+    def poses(self, msg: BodyPoses) -> list[tuple[str, Any]]:
+        """The body transforms of a BodyPoses message (from then on, frames pose no bodies)."""
+        self.posed_by = "BodyPoses"
+        pos, quat = msg.pos.reshape(-1, 3), msg.quat.reshape(-1, 4)
+        out: list[tuple[str, Any]] = []
+        for i, name in enumerate(msg.bodies):
+            b = self._body_index.get(name)
+            if b is None:
+                self.unknown_bodies.add(name)
+                continue
+            out.append((self.body_path(b), rr.Transform3D(translation=pos[i], quaternion=xyzw(quat[i]))))
+        return out
+
     def draw(self) -> list[tuple[str, Any]]:
-        """Run forward kinematics on the current ``qpos`` and return the 3D archetypes."""
+        """Forward kinematics of the current ``qpos``: tendons, and the bodies unless BodyPoses pose them."""
         import mujoco
 
         m, d = self.model, self.data
         mujoco.mj_fwdPosition(m, d)
-        base = f"{self.robot}/arms"
-        links = [np.vstack([d.xpos[m.body_parentid[b]], d.xpos[b]]) for b in range(1, m.nbody)
-                 if m.body_parentid[b] != 0]
-        anchors = np.vstack([d.xanchor[j] for lm in self.limbs.values() for j in lm.joint_ids])
-        out: list[tuple[str, Any]] = [
-            (f"{base}/links", rr.LineStrips3D(links, radii=0.012, colors=[(150, 150, 160)])),
-            (f"{base}/joints", rr.Points3D(anchors, radii=0.02, colors=[(60, 60, 70)])),
-        ]
+        out: list[tuple[str, Any]] = []
+        if self.posed_by != "BodyPoses":
+            out += [(self.body_path(b), rr.Transform3D(translation=d.xpos[b], quaternion=xyzw(d.xquat[b])))
+                    for b in range(1, m.nbody)]
         strips, colors = self._tendons()
         if strips:
-            out.append((f"{base}/tendons", rr.LineStrips3D(strips, radii=0.004, colors=colors)))
+            out.append((f"{self.base}/tendons", rr.LineStrips3D(strips, radii=0.003, colors=colors)))
         return out
 
     def _tendons(self) -> tuple[list[FloatArray], list[tuple[int, int, int]]]:
@@ -161,15 +230,14 @@ class ArmView:
         return strips, colors
 
     def _tendon_color(self, tendon: int) -> tuple[int, int, int]:
-        """Gray for unowned tendons; owned ones go from yellow (slack) to red (max tension)."""
+        """Grey for tendons of no muscle (or before any frame); owned ones on ``TENSION_COLORMAP``."""
         owner = self.tendon_owner.get(tendon)
         if owner is None:
             return (120, 120, 120)
         lm = self.limbs.get(owner[0])
         if lm is None or lm.tension is None or owner[1] >= len(lm.tension):
-            return (200, 180, 60)
-        x = float(np.clip(lm.tension[owner[1]] / lm.max_tension, 0.0, 1.0))
-        return (230, int(200 * (1 - x)), 40)
+            return (120, 120, 120)
+        return tension_color(float(lm.tension[owner[1]]), lm.max_tension)
 
 
 def _tendon_owners(model: Any, info: PlantInfo) -> dict[int, tuple[str, int]]:

@@ -28,6 +28,7 @@ import numpy as np
 
 from musclenet.nodes import arcs
 from musclenet.nodes.arc_cli import add_arc_arguments, arc_values
+from musclenet.nodes.goodbye import GoodbyeWatch
 from musclenet.nodes.runtime import NodeRuntime, Received
 from musclenet.protocol import keys
 from musclenet.protocol.codec import decode_as, encode
@@ -263,6 +264,7 @@ class Limb:
         assert rt.session is not None
         rt.session.declare_queryable(rt.key(self.name, keys.PARAMS),
                                      lambda q: q.reply(q.key_expr, encode(self.params)))
+        goodbyes = GoodbyeWatch(rt.session, rt.opts.root, rt.opts.robot)
         plant_events = rt.liveliness_inbox(f"{rt.opts.root}/{rt.opts.robot}/{keys.ALIVE}/{keys.PLANT}/**")
         if not self.connect_plant():
             return 0 if rt.stop else 1
@@ -276,7 +278,11 @@ class Limb:
                 self.take_params(rx)
             for rx in plant_events.drain():
                 if rx.payload == b"DELETE":
-                    rt.event("plant_lost", "the plant went away; not commanding", "warn", limb=self.name)
+                    stopped = goodbyes.said_goodbye(f"{keys.PLANT}/{keys.PLANT}")
+                    rt.event("plant_lost", "the plant stopped; not commanding" if stopped else
+                             "the plant went away; not commanding", "info" if stopped else "warn",
+                             limb=self.name)
+                    goodbyes.forget(f"{keys.PLANT}/{keys.PLANT}")
                     if self.cfg.on_plant_loss == "exit":
                         return 0
                     frames.drain()

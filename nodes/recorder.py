@@ -187,6 +187,7 @@ class Recorder:
         self.first_sample: float | None = None
         self.segments: list[Path] = []
         self.last_sample: float | None = None
+        self.live = False  # samples go straight to the logger (after wait_for_info)
 
     # ------------------------------------------------------------------ callbacks
     def _on_malformed(self, s: StreamStats, exc: ProtocolError) -> None:
@@ -207,8 +208,14 @@ class Recorder:
     # ------------------------------------------------------------------ pieces of the loop
     def poll_side_inputs(self) -> None:
         """Liveliness changes and query answers (PlantInfo, ReflexParams)."""
+        tokens = []
         while (s := self.alive.try_recv()) is not None:
-            self.logger.liveliness(str(s.key_expr), s.kind == zenoh.SampleKind.PUT)
+            tokens.append((str(s.key_expr), s.kind == zenoh.SampleKind.PUT))
+        if self.live and not all(alive for _, alive in tokens):
+            while self.drain_batch(5000):  # a goodbye still queued must be seen before the token goes
+                pass
+        for key, alive in tokens:
+            self.logger.liveliness(key, alive)
         while True:
             try:
                 item = self.fetcher.out.get_nowait()
@@ -235,7 +242,8 @@ class Recorder:
         if view is not None:
             self.view = view
             self.logger.frame_hook = view.update
-            self.rec.log(f"{self.robot}/arms", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+            self.logger.pose_hook = view.poses
+            self.logger.add_statics(view.statics())
 
     def publish_status(self) -> None:
         """One NodeStatus with the recorder's totals."""
@@ -294,6 +302,7 @@ class Recorder:
             self.logger.ingest(key, payload)
             if i % self.args.flush_every == self.args.flush_every - 1:
                 self.logger.flush(self.rec)
+        self.live = True
 
     def next_segment(self, out: Path) -> Path:
         """Finalize the open segment (if any) and start writing the next one."""
@@ -303,7 +312,8 @@ class Recorder:
         self.rec.set_sinks(rr.FileSink(str(path)))  # closing the old sink writes its footer
         self.rec.send_blueprint(default_blueprint(self.robot, self.logger.plant_info))
         if self.view is not None:
-            self.rec.log(f"{self.robot}/arms", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+            for path, archetype in self.view.statics():
+                self.rec.log(path, archetype, static=True)
         self.segments.append(path)
         if len(self.segments) > 1:
             print(f"recorder: {self.segments[-2]} complete; now writing {path}", flush=True)

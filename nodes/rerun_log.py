@@ -19,7 +19,9 @@ Entity paths mirror the Zenoh keys without the root segment::
     {robot}/{node}/status/{counter}           NodeStatus counters
     {robot}/plant/disturbance                 DisturbanceRequest TextLog
     {robot}/alive/{kind}/{name}               liveliness up/down TextLog
-    {robot}/arms/...                          3D view (see arm_view.py)
+    {robot}/{limb}/figure/...                 the figure panels' series (figure_series.py)
+    {robot}/arms/...                          3D view (see arm_view.py), from SensorFrames
+                                              and the plant's optional BodyPoses
 
 The paper's figure signals are also sent alone, one entity each, so the blueprint can
 show just them: ``.../length/m9`` and ``m10`` (under each of the four length entities; ``n``
@@ -35,12 +37,15 @@ from typing import Any
 
 import rerun as rr
 
+from musclenet.nodes.figure_series import FIGURE, FigureRows, c_prime_style
+from musclenet.nodes.goodbye import GOODBYE
 from musclenet.nodes.rerun_buffers import FloatArray, ScalarBuffer, TextBuffer
 from musclenet.nodes.stream_stats import RecorderStats, StreamStats
 from musclenet.protocol import codec
 from musclenet.protocol.errors import ProtocolError
 from musclenet.protocol.messages import (
     BaseReference,
+    BodyPoses,
     DisturbanceRequest,
     LimbInfo,
     Message,
@@ -115,6 +120,7 @@ class _LimbState:
 
     prev_seq: int = -1
     prev_tension: FloatArray | None = None
+    base: FloatArray | None = None  # newest BaseReference.ref_length
     c_prime: float = DEFAULT_C_PRIME
 
 
@@ -130,6 +136,8 @@ class _Spatial:
 
 #: A hook run on every decoded SensorFrame: (limb, frame) -> 3D logs to emit now.
 FrameHook = Callable[[str, SensorFrame], list[tuple[str, Any]]]
+#: A hook run on every decoded BodyPoses: poses -> 3D logs to emit now.
+PoseHook = Callable[[BodyPoses], list[tuple[str, Any]]]
 
 
 @dataclass
@@ -140,6 +148,7 @@ class RecordLogger:
     robot: str
     default_c_prime: float = DEFAULT_C_PRIME
     frame_hook: FrameHook | None = None
+    pose_hook: PoseHook | None = None
     on_malformed: Callable[[StreamStats, ProtocolError], None] | None = None
     stats: RecorderStats = field(default_factory=RecorderStats)
     plant_info: PlantInfo | None = None
@@ -151,6 +160,8 @@ class RecordLogger:
     _pending: dict[str, int] = field(default_factory=dict)  # key -> messages buffered, not sent
     _styled: set[str] = field(default_factory=set)
     _extract: dict[tuple[str, str, int], dict[int, str]] = field(default_factory=dict)
+    _rows: dict[tuple[str, int], FigureRows] = field(default_factory=dict)
+    _stopping: set[str] = field(default_factory=set)  # nodes that said goodbye
     _spatial: list[_Spatial] = field(default_factory=list)
     _statics: list[tuple[str, Any]] = field(default_factory=list)
 
@@ -185,13 +196,19 @@ class RecordLogger:
             self._tick(msg.t, msg.seq)
             self._muscles(f"{path}/ref_length", seg, msg.t, msg.seq, msg.ref_length)
             self._scalar(f"{path}/n_active").append(msg.t, msg.seq, [float(msg.n_active)])
+            rel = self._figure_rows(seg, len(msg.ref_length)).minus(msg.ref_length, self._limb(seg).base)
+            if rel is not None:
+                self._scalar(f"{path.rsplit('/', 1)[0]}/{FIGURE}/ref_mm").append(msg.t, msg.seq, rel)
         elif isinstance(msg, BaseReference):
             self._tick(msg.t, msg.seq)
             self._muscles(f"{path}/ref_length", seg, msg.t, max(msg.seq, 0), msg.ref_length)
+            self._limb(seg).base = msg.ref_length
         elif isinstance(msg, ReflexEvent):
             self._reflex(path, seg, msg)
         elif isinstance(msg, NodeEvent):
             t, tick = (msg.t, msg.seq) if msg.seq >= 0 else (self.now_t, self.now_tick)
+            if msg.kind == GOODBYE:
+                self._stopping.add(msg.node)
             where = f" [{msg.limb}]" if msg.limb else ""
             self._text(path).append(t, tick, f"{msg.node}{where} {msg.kind}: {msg.text}",
                                     _LEVELS.get(msg.level, "INFO"))
@@ -212,6 +229,11 @@ class RecordLogger:
                                     f"Δt={msg.dt_loose:g} s trigger={msg.trigger} enabled={msg.enabled}")
         elif isinstance(msg, PlantInfo):
             self.set_plant_info(msg)
+        elif isinstance(msg, BodyPoses):
+            self._tick(msg.t, msg.seq)
+            if self.pose_hook is not None:
+                for p, archetype in self.pose_hook(msg):
+                    self._spatial.append(_Spatial(msg.t, msg.seq, p, archetype))
         elif isinstance(msg, PostureTarget):
             angles = ", ".join(f"{a:.3f}" for a in msg.joint_angle)
             self._text(path).append(msg.t_start or self.now_t, self.now_tick,
@@ -228,8 +250,11 @@ class RecordLogger:
         s.decoded += 1
         parts = token_key.split("/")
         what = "/".join(parts[3:]) or token_key
+        clean = what in self._stopping  # it said goodbye: a deliberate stop (goodbye.py)
+        self._stopping.discard(what)
+        text = "up" if alive else "down (stopped)" if clean else "down (went away without a goodbye)"
         self._text(self.entity_of(token_key)).append(
-            self.now_t, self.now_tick, f"{'up' if alive else 'down'}: {what}", "INFO" if alive else "WARN")
+            self.now_t, self.now_tick, f"{text}: {what}", "INFO" if alive or clean else "WARN")
         self._pending[token_key] = self._pending.get(token_key, 0) + 1
 
     def note(self, path: str, text: str, level: str = "INFO") -> None:
@@ -240,6 +265,7 @@ class RecordLogger:
         """Adopt the robot's description: muscle/joint names for entities and series."""
         self.plant_info = info
         self._extract.clear()
+        self._rows.clear()
         self._styled.clear()  # re-log series names with the real muscle names
         lines = [f"# {info.robot}", f"control {info.control_hz:g} Hz, physics {info.physics_hz:g} Hz, "
                  f"clock {info.clock}, driver {info.driver or '-'}", ""]
@@ -250,6 +276,10 @@ class RecordLogger:
             lines.append("")
         self._statics.append((f"{self.robot}/plant/info",
                               rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN)))
+
+    def add_statics(self, items: list[tuple[str, Any]]) -> None:
+        """Archetypes to log once, static, at the next flush (the 3D view's geometry)."""
+        self._statics.extend(items)
 
     def set_params(self, params: ReflexParams) -> None:
         """Adopt a limb's reflex parameters (its C′ line)."""
@@ -327,6 +357,15 @@ class RecordLogger:
             cols = self._extract[k] = (figure_muscles if kind == "muscle" else figure_joints)(info, n)
         return cols
 
+    def _figure_rows(self, limb: str, n: int) -> FigureRows:
+        """The (cached) figure columns #9/#10 of ``limb`` with their labels."""
+        rows = self._rows.get((limb, n))
+        if rows is None:
+            info = self.limb_info(limb)
+            idx = list(figure_muscles(info, n))
+            rows = self._rows[(limb, n)] = FigureRows(idx, [muscle_label(info, i) for i in idx], n)
+        return rows
+
     def _text(self, path: str) -> TextBuffer:
         buf = self.texts.get(path)
         if buf is None:
@@ -345,11 +384,18 @@ class RecordLogger:
         joints = self._figure(limb, "joint", len(f.joint_angle))
         self._scalar(f"{path}/joint_angle", joints).append(f.t, f.seq, f.joint_angle)
         st = self._limb(limb)
+        root = path.rsplit("/", 1)[0]
+        rows = self._figure_rows(limb, len(f.tension))
+        self._scalar(f"{root}/{FIGURE}/tension").append(f.t, f.seq, rows.with_max_of_others(f.tension))
+        rel = rows.minus(f.length, st.base)
+        if rel is not None:
+            self._scalar(f"{root}/{FIGURE}/length_mm").append(f.t, f.seq, rel)
         prev = st.prev_tension
         if prev is not None and f.seq == st.prev_seq + 1 and len(prev) == len(f.tension):
-            self._scalar(f"{path}/delta_f").append(f.t, f.seq, f.tension - prev)
-            base = path.rsplit("/", 1)[0]
-            self._scalar(f"{base}/params/c_prime").append(f.t, f.seq, [st.c_prime])
+            delta = f.tension - prev
+            self._scalar(f"{path}/delta_f").append(f.t, f.seq, delta)
+            self._scalar(f"{root}/{FIGURE}/delta_f").append(f.t, f.seq, rows.with_max_of_others(delta))
+            self._scalar(f"{root}/params/c_prime").append(f.t, f.seq, [st.c_prime])
         st.prev_seq, st.prev_tension = f.seq, f.tension
         if self.frame_hook is not None:
             for p, archetype in self.frame_hook(limb, f):
@@ -362,7 +408,7 @@ class RecordLogger:
         self._text(path).append(
             e.t, e.seq,
             f"{e.kind} reflex {muscle_label(info, e.muscle_index)}: Δf={e.delta_f:.4g} "
-            f"(C′={c_prime:g}), contraction {e.contraction * 1e3:.1f} mm{inhibited}", "WARN")
+            f"(C′={c_prime:g}), contraction {e.contraction * 1e3:.1f} mm{inhibited}", "INFO")
         self._scalar(f"{path}/marker").append(e.t, e.seq, [e.delta_f])
 
     def _style(self, rec: rr.RecordingStream) -> None:
@@ -395,8 +441,12 @@ class RecordLogger:
                     if i < width:
                         rec.log(f"{path}/{sub}", rr.SeriesLines(names=[names[i]], colors=[_PALETTE[i % 10]]),
                                 static=True)
+            elif leaf.startswith(f"{FIGURE}/") and len(parts) > 1:
+                prev = self._limb(parts[1]).prev_tension
+                rows = self._figure_rows(parts[1], 10 if prev is None else len(prev))
+                rec.log(path, rows.style(leaf.split("/", 1)[1], width), static=True)
             elif leaf == "params/c_prime":
-                rec.log(path, rr.SeriesLines(names=["C′"], colors=[(0, 0, 0)], widths=[2.0]), static=True)
+                rec.log(path, c_prime_style(), static=True)
             elif leaf == "reflex/marker":
                 rec.log(path, rr.SeriesPoints(names=["reflex"], colors=[(220, 0, 0)], markers=["cross"],
                                               marker_sizes=[6.0]), static=True)

@@ -27,6 +27,7 @@ from importlib.metadata import version
 import zenoh
 from zenoh.handlers import RingChannel
 
+from musclenet.nodes.goodbye import GOODBYE, GOODBYE_S
 from musclenet.nodes.stop_signals import on_stop_signal
 from musclenet.protocol import keys
 from musclenet.protocol.codec import decode, encode
@@ -325,8 +326,21 @@ class NodeRuntime:
         self._token = self.session.liveliness().declare_token(
             keys.liveliness_key(self.opts.root, self.opts.robot, self.kind, self.name))
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is None:
+            self.goodbye()
         self.close()
+
+    def goodbye(self) -> None:
+        """Say that this node stops on purpose, before its token goes (see ``goodbye.py``)."""
+        if self.session is None or self._token is None:
+            return
+        why = f"by {self.stop.signal_name}" if self.stop.signal_name else "done"
+        try:
+            self.event(GOODBYE, f"{self.node} stopping ({why})", echo=False)
+        except zenoh.ZError:
+            return
+        time.sleep(GOODBYE_S)
 
     def close(self) -> None:
         """Undeclare everything and close the session (idempotent)."""
@@ -364,7 +378,7 @@ class NodeRuntime:
                     priority=zenoh.Priority.REAL_TIME, express=True)
             else:
                 pub = self.session.declare_publisher(
-                    key_expr, encoding=MSGPACK, congestion_control=zenoh.CongestionControl.BLOCK)
+                    key_expr, encoding=MSGPACK, congestion_control=congestion)
             self._publishers[key_expr] = pub
         return pub
 

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import queue
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import zenoh
 
+from musclenet.nodes.goodbye import GoodbyeWatch
 from musclenet.protocol import keys
 from musclenet.protocol.codec import decode_as
 from musclenet.protocol.errors import ProtocolError
@@ -46,6 +47,7 @@ class Change:
     kind: str
     info: NodeInfo | None  # None: the node went away
     error: str = ""
+    clean: bool = False  # went away after saying goodbye (a deliberate stop, see goodbye.py)
 
 
 @dataclass
@@ -63,12 +65,14 @@ class ControllerRegistry:
     def start(self) -> None:
         self._worker = threading.Thread(target=self._query_loop, name="controller-info", daemon=True)
         self._worker.start()
+        self.goodbyes = GoodbyeWatch(self.session, self.root, self.robot)
         self._sub = self.session.liveliness().declare_subscriber(
             f"{self.root}/{self.robot}/{keys.ALIVE}/**", self._on_token, history=True)
 
     def stop(self) -> None:
         self._todo.put(None)
         self._sub.undeclare()
+        self.goodbyes.undeclare()
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         try:
@@ -109,9 +113,12 @@ class ControllerRegistry:
                 change = self._changes.get_nowait()
             except queue.Empty:
                 return out
+            node = f"{change.kind}/{change.name}"
             if change.info is None:
                 self.nodes.pop(change.name, None)
+                change = replace(change, clean=self.goodbyes.said_goodbye(node))
             else:
+                self.goodbyes.forget(node)
                 answers = set()
                 for entry in change.info.answers:
                     stream, _, limb = entry.partition(":")

@@ -68,6 +68,18 @@ class LimbState:
 
 
 @dataclass(frozen=True)
+class BodyPoseState:
+    """World poses of a robot's rigid bodies at one instant (what the plant sends as BodyPoses).
+
+    ``pos`` is (n, 3) in m, ``quat`` (n, 4) unit quaternions w x y z, row i for ``names[i]``.
+    """
+
+    names: tuple[str, ...]
+    pos: FloatArray
+    quat: FloatArray
+
+
+@dataclass(frozen=True)
 class Disturbance:
     """A request to disturb the robot; ``kind`` picks the meaning of ``params`` (SI units).
 
@@ -114,6 +126,14 @@ class Driver(abc.ABC):
     def disturb(self, request: Disturbance) -> None:
         """Apply a disturbance at the current time; default: not supported."""
         raise DisturbanceNotSupported(f"{type(self).__name__} cannot apply {request.kind!r}")
+
+    def body_poses(self) -> BodyPoseState | None:
+        """World poses of the bodies at the last ``read``, if the driver knows them; optional.
+
+        Default ``None`` (a real robot measures joints, not bodies): the plant then sends no
+        BodyPoses and viewers pose their model from the frames' joint angles.
+        """
+        return None
 
 
 class DescribedDriver(Driver):

@@ -21,6 +21,7 @@ import numpy as np
 from musclenet.plant import muscle_table
 from musclenet.plant.disturbances import Disturbances
 from musclenet.plant.driver import (
+    BodyPoseState,
     Disturbance,
     Driver,
     DriverError,
@@ -129,6 +130,8 @@ class MujocoDriver(Driver):
             self.m.tendon_damping[self.tendon_ids] = self.cfg.tendon_damping
         self.m.actuator_ctrlrange[self.actuator_ids] = (-self.cfg.max_tension, 0.0)
         self._scratch = mujoco.MjData(self.m)
+        self._body_names = tuple(self.m.body(b).name for b in range(1, self.m.nbody))
+        self._pose_data = mujoco.MjData(self.m)
         self._length_limits()
         self._description = self._describe()
         self.d: mujoco.MjData | None = None
@@ -461,6 +464,22 @@ class MujocoDriver(Driver):
     def disturb(self, request: Disturbance) -> None:
         self._need_active()
         self.dist.apply(request)
+
+    def body_poses(self) -> BodyPoseState:
+        """Every body but the world: ``xpos``/``xquat`` of the state the last ``read`` returned.
+
+        After ``mj_step2`` MuJoCo's ``xpos`` is still that of the state before the last step, so
+        forward kinematics of the current ``qpos`` (and mocap poses) runs first, on a data of its
+        own: the simulation's data is left exactly as it was.
+        """
+        self._need_active()
+        d, pd = self.d, self._pose_data
+        assert d is not None
+        pd.qpos[:] = d.qpos
+        pd.mocap_pos[:] = d.mocap_pos
+        pd.mocap_quat[:] = d.mocap_quat
+        mujoco.mj_kinematics(self.m, pd)
+        return BodyPoseState(self._body_names, pd.xpos[1:].copy(), pd.xquat[1:].copy())
 
     # ---- evaluation helpers (not part of the Driver interface) ----------------------------
     @property

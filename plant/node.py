@@ -31,8 +31,10 @@ from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescri
 from musclenet.plant.drivers import DriverSpecError, make_driver, parse_sets
 from musclenet.plant.safety import CommandGate, CommandRejected
 from musclenet.protocol import keys
+from musclenet.protocol.codec import encode
 from musclenet.protocol.messages import (
     BaseReference,
+    BodyPoses,
     DisturbanceRequest,
     MuscleCommand,
     PlantInfo,
@@ -59,6 +61,7 @@ class PlantConfig:
     wait_timeout_s: float = 30.0
     on_unresponsive: str = "continue"  # a limb frozen/lost: keep running (held) or stop the run
     latency_log: str = ""  # write every taken command's timing here (.npz); "" = off, no cost
+    poses_hz: float = 30.0  # BodyPoses per simulated second, if the driver knows them (0: off)
 
 
 @dataclass
@@ -139,6 +142,9 @@ class Plant:
         self._limb_index: dict[str, int] = {}
         self.loop_wall_s = 0.0
         self.loop_cpu_s = 0.0
+        #: BodyPoses every this many ticks (0: never; also 0 once the driver has none to give)
+        self._poses_every = max(1, round(self.desc.control_hz / config.poses_hz)) \
+            if config.poses_hz > 0 else 0
 
     def info(self) -> PlantInfo:
         return PlantInfo(robot=self.desc.robot, limbs=self.desc.limbs, control_hz=self.desc.control_hz,
@@ -193,7 +199,11 @@ class Plant:
 
     def _poll_registry(self, seq: int = -1, t: float = 0.0) -> None:
         for change in self.registry.poll():
-            if change.info is None:
+            if change.info is None and change.clean:  # a deliberate stop: news, not a fault
+                self.rt.event("node_down", f"{change.kind}/{change.name} stopped", seq=seq, t=t)
+                if change.name in self.limbs:
+                    self._hold(self.limbs[change.name], "controller_stopped", seq, t, level="info")
+            elif change.info is None:
                 self.rt.event("node_down", f"{change.kind}/{change.name} went away", "warn", seq=seq, t=t)
                 if change.name in self.limbs:
                     self._hold(self.limbs[change.name], "controller_lost", seq, t)
@@ -217,11 +227,11 @@ class Plant:
                           "(--on-unresponsive continue)", "warn", seq=seq, t=t)
 
     # -- per tick ---------------------------------------------------------------------------
-    def _hold(self, ch: LimbChannel, why: str, seq: int, t: float) -> None:
+    def _hold(self, ch: LimbChannel, why: str, seq: int, t: float, level: str = "warn") -> None:
         if not ch.held:
             ch.held = True
             ch.target = ch.gate.applied.copy()
-            self.rt.event(why, f"{ch.name} held at its last valid reference", "warn", seq=seq, t=t,
+            self.rt.event(why, f"{ch.name} held at its last valid reference", level, seq=seq, t=t,
                           limb=ch.name)
 
     def _take_command(self, rx: Received, seq: int, t: float, lockstep: bool) -> MuscleCommand | None:
@@ -379,6 +389,22 @@ class Plant:
                                 ref_length=ch.gate.applied, base_seq=ch.base_seq)
             self.rt.publish(ch.sensors_key, frame, realtime=True)
 
+    def _publish_poses(self, seq: int, t: float) -> None:
+        """BodyPoses of the state just published as frames, every ``_poses_every`` ticks.
+
+        For viewers only: DROP (a stalled viewer never holds the tick loop) at normal priority.
+        """
+        if not self._poses_every or seq % self._poses_every:
+            return
+        poses = self.driver.body_poses()
+        if poses is None:
+            self._poses_every = 0
+            return
+        key = self.rt.key(keys.PLANT, keys.POSES)
+        self.rt.publisher(key, drop=True).put(encode(BodyPoses(
+            seq=seq, t=t, stamp_ns=time.time_ns(), bodies=poses.names,
+            pos=poses.pos.reshape(-1), quat=poses.quat.reshape(-1))))
+
     # -- main loop --------------------------------------------------------------------------
     def run(self) -> int:
         lockstep = self.cfg.clock == "lockstep"
@@ -402,6 +428,7 @@ class Plant:
             while not self.rt.stop and seq != n_ticks:
                 t = seq * self.dt
                 self._publish_frames(seq, t, states)
+                self._publish_poses(seq, t)
                 published = time.monotonic()
                 if lockstep:
                     self._collect_lockstep(seq, t)
@@ -498,6 +525,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="comma-separated node names that must be up before tick 0")
     parser.add_argument("--wait-timeout", type=float, default=30.0,
                         help="seconds to wait for --wait-for nodes (default 30)")
+    parser.add_argument("--poses-hz", type=float, default=30.0, metavar="HZ",
+                        help="BodyPoses (every body's world pose, for the recorder's 3D view) per "
+                             "simulated second, if the driver knows them; 0: off (default 30)")
     parser.add_argument("--latency-log", default="", metavar="FILE",
                         help="write each taken command's frame stamp and receive times to FILE "
                              "(.npz; for `musclenet bench`; default: off)")
@@ -519,7 +549,8 @@ def run(args: argparse.Namespace) -> int:
                          miss_limit=args.miss_limit, on_unresponsive=args.on_unresponsive,
                          duration_s=args.duration,
                          wait_for=tuple(n for n in args.wait_for.split(",") if n),
-                         wait_timeout_s=args.wait_timeout, latency_log=args.latency_log)
+                         wait_timeout_s=args.wait_timeout, latency_log=args.latency_log,
+                         poses_hz=args.poses_hz)
     opts = network_options(args)
     plant: Plant | None = None
 

@@ -11,6 +11,7 @@ from rerun.chunk import RrdReader
 
 from musclenet.nodes.arm_view import ArmView
 from musclenet.nodes.blueprint import default_blueprint, panels_for
+from musclenet.nodes.goodbye import GOODBYE
 from musclenet.nodes.rerun_log import RecordLogger, message_count
 from musclenet.nodes.stream_stats import StreamStats
 from musclenet.protocol import codec
@@ -102,7 +103,7 @@ def test_reflex_params_and_events() -> None:
                                          seq=2, t=0.004)))
     assert [float(r[0]) for r in logger.scalars[f"{ROBOT}/left_arm/params/c_prime"].rows] == [22.0, 22.0]
     text = logger.texts[f"{ROBOT}/left_arm/reflex"]
-    assert text.levels == ["WARN"] and "#9 biceps" in text.texts[0] and "C′=22" in text.texts[0]
+    assert text.levels == ["INFO"] and "#9 biceps" in text.texts[0] and "C′=22" in text.texts[0]
     assert logger.scalars[f"{ROBOT}/left_arm/reflex/marker"].ticks == [2]
     ev = logger.texts[f"{ROBOT}/left_arm/events"]
     assert ev.levels == ["WARN"] and ev.ticks == [2]
@@ -113,7 +114,24 @@ def test_liveliness_lines() -> None:
     logger.liveliness(f"{ROOT}/{ROBOT}/alive/limb/left_arm", True)
     logger.liveliness(f"{ROOT}/{ROBOT}/alive/limb/left_arm", False)
     buf = logger.texts[f"{ROBOT}/alive/limb/left_arm"]
-    assert buf.texts == ["up: limb/left_arm", "down: limb/left_arm"] and buf.levels == ["INFO", "WARN"]
+    assert buf.texts == ["up: limb/left_arm", "down (went away without a goodbye): limb/left_arm"]
+    assert buf.levels == ["INFO", "WARN"]
+
+
+def test_a_node_that_said_goodbye_goes_down_at_info() -> None:
+    """A deliberate stop (NodeEvent node_stopping before the token goes) is news, not a fault;
+    the next departure without a goodbye is a WARN again."""
+    logger = RecordLogger(ROOT, ROBOT)
+    token = f"{ROOT}/{ROBOT}/alive/limb/left_arm"
+    logger.liveliness(token, True)
+    logger.ingest(f"{ROOT}/{ROBOT}/left_arm/events",
+                  codec.encode(NodeEvent(node="limb/left_arm", kind=GOODBYE, text="stopping (by SIGINT)")))
+    logger.liveliness(token, False)
+    logger.liveliness(token, True)
+    logger.liveliness(token, False)
+    buf = logger.texts[f"{ROBOT}/alive/limb/left_arm"]
+    assert buf.levels == ["INFO", "INFO", "INFO", "WARN"]
+    assert buf.texts[1] == "down (stopped): limb/left_arm"
 
 
 def test_flush_writes_entities_and_counts_logged(tmp_path: Path) -> None:
@@ -152,7 +170,7 @@ def test_blueprint_panels_follow_plant_info() -> None:
     assert default_blueprint(ROBOT) is not None
 
 
-def test_arm_view_links_and_tendons(tmp_path: Path) -> None:
+def test_arm_view_bodies_and_tendons(tmp_path: Path) -> None:
     model = tmp_path / "arms.xml"
     model.write_text(fx.arms_xml())
     view, warnings = ArmView.load(fx.plant_info(), ROBOT, model, rate_hz=30.0)
@@ -160,7 +178,8 @@ def test_arm_view_links_and_tendons(tmp_path: Path) -> None:
     assert warnings == []
     logs = view.update("left_arm", fx.frame("left_arm", 0))
     paths = [p for p, _ in logs]
-    assert paths == [f"{ROBOT}/arms/links", f"{ROBOT}/arms/joints", f"{ROBOT}/arms/tendons"]
+    bodies = [f"{ROBOT}/arms/bodies/{view.model.body(b).name}" for b in range(1, view.model.nbody)]
+    assert paths == bodies + [f"{ROBOT}/arms/tendons"]  # posed from the joint angles: no BodyPoses
     assert view.update("right_arm", fx.frame("right_arm", 1)) == []  # within 1/30 s of sim time
     assert view.update("left_arm", fx.frame("left_arm", 20))  # 0.04 s later
     assert set(view.tendon_owner.values()) == {("left_arm", 8), ("right_arm", 8)}
