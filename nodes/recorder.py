@@ -39,6 +39,7 @@ from zenoh.handlers import FifoChannel
 from musclenet.nodes.arm_view import ArmView
 from musclenet.nodes.blueprint import default_blueprint
 from musclenet.nodes.rerun_log import RecordLogger
+from musclenet.nodes.rrd_compact import compact_recording
 from musclenet.nodes.runtime import add_observer_priority_argument, yield_cpu_to_control_loop
 from musclenet.nodes.stop_signals import on_stop_signal
 from musclenet.nodes.stream_stats import StreamStats
@@ -57,12 +58,12 @@ IDLE_POLL_S = 0.010
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_observer_priority_argument(parser)
     """Recording, live-viewer and batching options, plus the shared network flags."""
+    add_observer_priority_argument(parser)
     parser.description = (
-        "Record every stream of one robot ({root}/{robot}/**) to a Rerun .rrd file, "
-        "optionally serving a live viewer. Stops on SIGINT/SIGTERM or after --duration, "
-        "drains, finalizes the file and writes recorder_stats.json next to it.")
+        "Record every stream of one robot ({root}/{robot}/**) to a Rerun .rrd file and, with "
+        "--serve, also to live viewers. Stops on SIGINT/SIGTERM or after --duration, drains, "
+        "finalizes and compacts the file, and writes recorder_stats.json next to it.")
     g = parser.add_argument_group("recording")
     g.add_argument("--out", type=Path, default=None,
                    help="the .rrd file to write (default: runs/<timestamp>/recording.rrd)")
@@ -76,24 +77,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="write a new .rrd every S s of wall time (NAME.0000.rrd, NAME.0001.rrd, "
                         "...): a killed recorder leaves every completed segment readable "
                         "(default: 0, one file)")
+    g.add_argument("--compact", action=argparse.BooleanOptionalAction, default=True,
+                   help="on close, merge the file's many small chunks into few large ones "
+                        "(rerun rrd optimize; one file only, not with --segment; default: on)")
     g.add_argument("--serve", action="store_true",
-                   help="also serve the recording to live viewers over gRPC")
+                   help="also serve the recording to live viewers over gRPC on --bind:--port; "
+                        "connect with: rerun --connect rerun+http://127.0.0.1:9876/proxy "
+                        "(the recorder prints the exact URL; late viewers get the history)")
     g.add_argument("--bind", default="127.0.0.1",
                    help="address the gRPC server binds (with --serve; default: 127.0.0.1)")
     g.add_argument("--port", type=int, default=9876, help="gRPC server port (with --serve; default: 9876)")
     g = parser.add_argument_group("content")
-    g.add_argument("--c-prime", type=float, default=15.0,
-                   help="C′ (N) drawn against Δf until a limb's ReflexParams say otherwise (default: 15)")
+    g.add_argument("--c-prime", type=float, default=15.0, metavar="N",
+                   help="the threshold C′ (N) drawn against Δf in the plots until a limb's own "
+                        "ReflexParams (asked from its params queryable) say otherwise; only "
+                        "drawing, the recorder runs no reflex (default: 15, the paper's)")
     g.add_argument("--model", type=Path, default=None,
                    help="MJCF for the 3D view (default: the plant's musashi_arms.xml)")
     g.add_argument("--view-hz", type=float, default=30.0,
                    help="3D view updates per second of sim time (default: 30)")
     g.add_argument("--no-3d", action="store_true", help="do not draw the 3D view")
     g.add_argument("--info-wait", type=float, default=3.0, metavar="S",
-                   help="wait up to S s for PlantInfo before recording (samples queue meanwhile)")
+                   help="wait up to S s for the plant's PlantInfo (muscle and joint names) before "
+                        "logging; samples are held meanwhile (default: 3)")
     g = parser.add_argument_group("batching")
-    g.add_argument("--fifo", type=int, default=100_000,
-                   help="Zenoh subscriber FIFO capacity in samples (default: 100000)")
+    g.add_argument("--queue", "--fifo", dest="fifo", type=int, default=100_000, metavar="N",
+                   help="samples the Zenoh subscription holds while the recorder is busy (a FIFO "
+                        "channel: when it is full, publishers' BLOCK puts wait; --fifo is the "
+                        "old name; default: 100000)")
     g.add_argument("--flush-every", type=int, default=2000,
                    help="send columns after this many messages (default: 2000)")
     g.add_argument("--flush-ms", type=float, default=100.0,
@@ -415,6 +426,10 @@ def run(args: argparse.Namespace) -> int:
     on_stop_signal(on_signal)
     out.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream("musclenet", recording_id=recording_id)
+    # Only sim_time and tick: no wall-clock log_time/log_tick on the 3D and static rows, so the
+    # recording's time range is the run's simulated time.
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
     sinks: list[Any] = [rr.FileSink(str(segment_path(out, 0) if args.segment > 0 else out))]
     if args.serve:
         server = rr.GrpcServerSink(bind_ip=args.bind, port=args.port)
@@ -422,7 +437,7 @@ def run(args: argparse.Namespace) -> int:
     rec.set_sinks(*sinks)
     rec.send_blueprint(default_blueprint(args.robot))
     if args.serve:
-        print(f"recorder: live viewer: rerun {server.uri}", flush=True)
+        print(f"recorder: serving live viewers; connect one with: rerun --connect {server.uri}", flush=True)
     try:
         session = open_session(network_options(args))
     except (zenoh.ZError, FileNotFoundError, ValueError) as e:
@@ -448,10 +463,16 @@ def run(args: argparse.Namespace) -> int:
         session.close()
     rec.flush(timeout_sec=30.0)
     rec.disconnect()
+    if args.compact and args.segment <= 0 and out.is_file():
+        print(f"recorder: {compact_recording(out)}", flush=True)
     body = r.report(out, stats_path, recording_id)
     print(r.logger.stats.table(), flush=True)
-    print(f"recorder: stopped ({got[0] if got else 'done'}); {body['samples']} samples in "
-          f"{body['wall_s']:.1f} s; stats in {stats_path}", flush=True)
+    t = r.logger.stats.totals()
+    extra = t["received"] - body["samples"]
+    print(f"recorder: stopped ({got[0] if got else 'done'}) after {body['wall_s']:.1f} s wall, "
+          f"{r.logger.now_t:.3f} s sim (tick {r.logger.now_tick}); {body['samples']} Zenoh samples "
+          f"+ {extra} liveliness changes and own status = {t['received']} messages in the table; "
+          f"stats in {stats_path}", flush=True)
     return 0
 
 
