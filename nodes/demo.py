@@ -2,8 +2,8 @@
 
 Launches ``deploy/local.toml`` (plant in lockstep, both limb processes, posture, recorder,
 scenario; Zenoh peers on loopback, no router, headless) with the demo scenario, writes
-``runs/<id>/`` (the Rerun recording, the trace, a summary) and prints the summary and how to
-open the recording.
+``runs/<id>/`` (the Rerun recording, compacted after the run; the trace; a summary) and prints
+the summary and how to open the recording.
 """
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from musclenet.nodes.launch_config import LaunchConfig, LaunchConfigError
+from musclenet.nodes.rrd_compact import compact_recording
 from musclenet.nodes.summary import format_summary
 from musclenet.nodes.supervisor import run_launch
 
@@ -74,6 +75,8 @@ def run(args: argparse.Namespace) -> int:
         pass
     summary_file = run_dir / "summary.json"
     rrd = run_dir / "recording.rrd"
+    if rrd.is_file():  # after the launch: compacting inside the recorder would eat its grace period
+        print(f"musclenet demo: {compact_recording(rrd)}", flush=True)
     print()
     if summary_file.is_file():
         print(format_summary(json.loads(summary_file.read_text())["limbs"]))

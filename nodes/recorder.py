@@ -63,7 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = (
         "Record every stream of one robot ({root}/{robot}/**) to a Rerun .rrd file and, with "
         "--serve, also to live viewers. Stops on SIGINT/SIGTERM or after --duration, drains, "
-        "finalizes and compacts the file, and writes recorder_stats.json next to it.")
+        "finalizes the file (and with --compact compacts it), and writes recorder_stats.json next to it.")
     g = parser.add_argument_group("recording")
     g.add_argument("--out", type=Path, default=None,
                    help="the .rrd file to write (default: runs/<timestamp>/recording.rrd)")
@@ -77,9 +77,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="write a new .rrd every S s of wall time (NAME.0000.rrd, NAME.0001.rrd, "
                         "...): a killed recorder leaves every completed segment readable "
                         "(default: 0, one file)")
-    g.add_argument("--compact", action=argparse.BooleanOptionalAction, default=True,
+    g.add_argument("--compact", action="store_true",
                    help="on close, merge the file's many small chunks into few large ones "
-                        "(rerun rrd optimize; one file only, not with --segment; default: on)")
+                        "(rerun rrd optimize: 1-10 s more at shutdown, so off by default; "
+                        "`musclenet demo` compacts its recording after the run; one file only)")
     g.add_argument("--serve", action="store_true",
                    help="also serve the recording to live viewers over gRPC on --bind:--port; "
                         "connect with: rerun --connect rerun+http://127.0.0.1:9876/proxy "
