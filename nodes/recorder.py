@@ -55,6 +55,8 @@ DRAIN_MAX_S = 2.0  # longest drain on stop (the run may still be going)
 #: processes CPU and cache on 2 cores, and a recording needs batches, not promptness
 #: (1 ms → 10 ms took the recorder from 0.43–0.46 to 0.37–0.38 of a core in the lockstep bench)
 IDLE_POLL_S = 0.010
+#: on a token's removal, take queued samples for at most this long first (its goodbye)
+GOODBYE_DRAIN_S = 0.2
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -224,7 +226,10 @@ class Recorder:
         while (s := self.alive.try_recv()) is not None:
             tokens.append((str(s.key_expr), s.kind == zenoh.SampleKind.PUT))
         if self.live and not all(alive for _, alive in tokens):
-            while self.drain_batch(5000):  # a goodbye still queued must be seen before the token goes
+            # a goodbye still queued must be seen before the token goes; bounded, since the
+            # others keep publishing (an unbounded drain never returned while the plant ran)
+            until = time.monotonic() + GOODBYE_DRAIN_S
+            while self.drain_batch(5000) and time.monotonic() < until:
                 pass
         for key, alive in tokens:
             self.logger.liveliness(key, alive)
