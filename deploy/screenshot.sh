@@ -14,7 +14,7 @@ cd "$(dirname "$0")/.."
 RRD="${1:-}"
 OUT="${2:-docs/viewer.png}"
 DISPLAY_NUM="${SCREENSHOT_DISPLAY:-:99}"
-WAIT_S="${SCREENSHOT_WAIT:-25}"   # seconds for the viewer to load and draw (software rendering)
+WAIT_S="${SCREENSHOT_WAIT:-60}"   # s for the viewer to load and draw (software rendering; 25 s is short on a loaded machine)
 
 for tool in Xvfb import convert; do
   command -v "$tool" >/dev/null || { echo "screenshot: $tool not found (apt-get install -y xvfb mesa-vulkan-drivers imagemagick)" >&2; exit 2; }
