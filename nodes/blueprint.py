@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import rerun.blueprint as rrb
 
 from musclenet.nodes.arm_view import TENSION_COLORMAP_TEXT
+from musclenet.nodes.entity_names import figure_joints, figure_muscles
 from musclenet.nodes.figure_series import FIGURE
-from musclenet.nodes.rerun_log import figure_joints, figure_muscles
 from musclenet.protocol.messages import LimbInfo, PlantInfo
 
 DEFAULT_LIMBS = ("left_arm", "right_arm")

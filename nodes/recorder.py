@@ -38,6 +38,7 @@ from zenoh.handlers import FifoChannel
 
 from musclenet.nodes.arm_view import ArmView
 from musclenet.nodes.blueprint import default_blueprint
+from musclenet.nodes.recorder_info import InfoFetcher
 from musclenet.nodes.rerun_log import RecordLogger
 from musclenet.nodes.rrd_compact import compact_recording
 from musclenet.nodes.runtime import add_observer_priority_argument, yield_cpu_to_control_loop
@@ -122,48 +123,6 @@ def default_out() -> Path:
     return Path("runs") / time.strftime("%Y%m%d-%H%M%S") / "recording.rrd"
 
 
-class _InfoFetcher(threading.Thread):
-    """Ask the plant's ``info`` queryable until it answers, then the limbs' ``params``."""
-
-    def __init__(self, session: zenoh.Session, root: str, robot: str, stop: threading.Event) -> None:
-        super().__init__(name="recorder-info", daemon=True)
-        self.session, self.root, self.robot, self.stop = session, root, robot, stop
-        self.out: queue.Queue[PlantInfo | ReflexParams | str] = queue.Queue()
-
-    def _get(self, selector: str, expect: type[Any]) -> list[Any]:
-        found = []
-        for reply in self.session.get(selector, timeout=1.0):
-            if reply.ok is None:
-                continue
-            try:
-                found.append(codec.decode(reply.ok.payload.to_bytes(), expect))
-            except ProtocolError as exc:
-                self.out.put(f"bad reply on {reply.ok.key_expr}: {exc}")
-        return found
-
-    def run(self) -> None:
-        info_key = keys.key(self.root, self.robot, keys.PLANT, keys.INFO)
-        try:
-            while not self.stop.is_set():
-                infos = self._get(info_key, PlantInfo)
-                if infos:
-                    self.out.put(infos[0])
-                    break
-                self.stop.wait(0.5)
-            for _ in range(3):  # limbs may start after the plant: a few tries, then live updates
-                if self.stop.is_set():
-                    return
-                params = self._get(f"{self.root}/{self.robot}/*/{keys.PARAMS}", ReflexParams)
-                for p in params:
-                    self.out.put(p)
-                if params:
-                    return
-                self.stop.wait(1.0)
-        except zenoh.ZError as exc:  # the session closed under us at shutdown
-            if not self.stop.is_set():
-                self.out.put(f"info query failed: {exc}")
-
-
 class Recorder:
     """The recorder's state: session objects, Rerun stream, logger, timers."""
 
@@ -194,7 +153,7 @@ class Recorder:
                                                 lambda q: q.reply(q.key_expr, info))
         self.token = session.liveliness().declare_token(
             keys.liveliness_key(self.root, self.robot, NODE, NODE))
-        self.fetcher = _InfoFetcher(session, self.root, self.robot, self.stop)
+        self.fetcher = InfoFetcher(session, self.root, self.robot, self.stop)
         self.samples = 0
         self.max_batch = 0
         self.t_start = time.monotonic()

@@ -149,8 +149,10 @@ def test_record_subprocess(tmp_path: Path, peer: tuple[zenoh.Session, int]) -> N
                 f"{base}/sensors/joint_angle/E_p", f"{base}/command/ref_length/m10",
                 f"{base}/base/ref_length/m9", f"{base}/params/c_prime", f"{base}/reflex",
                 f"{base}/reflex/marker", f"/{ROBOT}/right_arm/sensors/tension", f"/{ROBOT}/plant/info",
-                f"/{ROBOT}/alive/recorder/recorder"]
+                f"/{ROBOT}/alive/recorder/recorder", f"{base}/figure/length_mm", f"{base}/figure/ref_mm",
+                f"{base}/figure/delta_f", f"{base}/figure/tension"]
     missing = [e for e in expected if e not in entities]
     assert not missing, (missing, sorted(entities))
     if stats["view_3d"]:  # the plant's MJCF is present and has the limbs' joints
-        assert f"/{ROBOT}/arms/links" in entities and f"/{ROBOT}/arms/tendons" in entities
+        assert f"/{ROBOT}/arms/bodies/left_ulna" in entities and f"/{ROBOT}/arms/tendons" in entities
+        assert f"/{ROBOT}/arms/bodies/left_ulna/left_forearm_geom" in entities
