@@ -16,6 +16,7 @@ from pathlib import Path
 
 from musclenet.nodes.launch_config import LaunchConfig, LaunchConfigError
 from musclenet.nodes.rrd_compact import compact_recording
+from musclenet.nodes.scenario_file import Scenario, ScenarioError
 from musclenet.nodes.summary import format_summary
 from musclenet.nodes.supervisor import run_launch
 
@@ -31,9 +32,19 @@ def default_deploy_dir() -> Path:
 
 
 def prepare(launch_file: Path, scenario: Path, run_dir: Path) -> LaunchConfig:
-    """The launch config with the recorder and scenario writing into ``run_dir``."""
+    """The launch config with the recorder and scenario writing into ``run_dir``.
+
+    The plant runs exactly the scenario's duration and then idles until the launch stops it,
+    so the plant's ticks, the limbs' frames, the recorder's frames and the scenario's window
+    are one count (4.5 s at 500 Hz: 2250 everywhere).
+    """
     config = LaunchConfig.from_file(launch_file)
     config = config.replace_process("recorder", args=("--out", str(run_dir / "recording.rrd")))
+    duration = Scenario.from_file(scenario).duration
+    if duration > 0:
+        plant = config.process("plant")
+        config = config.replace_process("plant", args=(*plant.args, "--duration", f"{duration:g}",
+                                                       "--then", "idle"))
     return config.replace_process("scenario", args=(str(scenario), "--out", str(run_dir)))
 
 
@@ -59,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     run_dir.mkdir(parents=True, exist_ok=True)
     try:
         config = prepare(launch_file, scenario.resolve(), run_dir)
-    except (LaunchConfigError, KeyError) as exc:
+    except (LaunchConfigError, KeyError, ScenarioError) as exc:
         print(f"musclenet demo: {exc}", file=sys.stderr)
         return 2
     print(f"musclenet demo: {launch_file.name} + {scenario.name} -> {run_dir}", flush=True)

@@ -435,7 +435,7 @@ def run(args: argparse.Namespace) -> int:
     t = r.logger.stats.totals()
     extra = t["received"] - body["samples"]
     print(f"recorder: stopped ({got[0] if got else 'done'}) after {body['wall_s']:.1f} s wall, "
-          f"{r.logger.now_t:.3f} s sim (tick {r.logger.now_tick}); {body['samples']} Zenoh samples "
+          f"last tick {r.logger.now_tick} at {r.logger.now_t:.3f} s sim; {body['samples']} Zenoh samples "
           f"+ {extra} liveliness changes and own status = {t['received']} messages in the table; "
           f"stats in {stats_path}", flush=True)
     return 0

@@ -90,7 +90,8 @@ def play(rt: NodeRuntime, scenario: Scenario, out: Path, wait_timeout: float) ->
                     t_last[msg.limb] = max(t_last.get(msg.limb, -1.0), msg.t)
         return got
 
-    t_end = scenario.duration - 0.5 / plant.control_hz if scenario.duration > 0 else float("inf")
+    # the window is ticks 0 .. N-1 (t < duration): its last frame is at duration - 1/control_hz
+    t_end = scenario.duration - 1.5 / plant.control_hz if scenario.duration > 0 else float("inf")
     while not rt.stop:
         got = take_all()
         if min(t_last.values()) >= t_end:

@@ -58,7 +58,7 @@ def format_summary(summary: dict[str, Any], c_prime: float = 15.0) -> str:
     lines = []
     for limb, s in summary.items():
         lines.append(f"{limb}: {s['frames']} frames = {s['sim_time_s']:.2f} s of sim time (the scenario's "
-                     "window; the plant and limbs count on until stopped), "
+                     "window), "
                      f"{s['reflexes_total']} reflex(es), max tension {s['max_tension_N']:.1f} N")
         fired = {k: v for k, v in s["reflexes"].items() if v}
         lines.append("  reflexes per muscle: " + (", ".join(f"{k}: {v}" for k, v in fired.items())

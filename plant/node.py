@@ -62,6 +62,7 @@ class PlantConfig:
     on_unresponsive: str = "continue"  # a limb frozen/lost: keep running (held) or stop the run
     latency_log: str = ""  # write every taken command's timing here (.npz); "" = off, no cost
     poses_hz: float = 30.0  # BodyPoses per simulated second, if the driver knows them (0: off)
+    then: str = "exit"  # at --duration: "exit", or "idle" (tick no more, stay up until stopped)
 
 
 @dataclass
@@ -449,6 +450,8 @@ class Plant:
                 self.rt.maybe_status(t)
             self.loop_wall_s = time.monotonic() - wall0
             self.loop_cpu_s = time.process_time() - cpu0  # every thread of the process
+            if seq == n_ticks and self.cfg.then == "idle":
+                self._idle(seq)
             self.rt.event("plant_stopped", f"stopped after {seq} ticks ({seq * self.dt:.3f} s sim, "
                           f"{time.monotonic() - wall0:.2f} s wall)" +
                           (f" by {self.rt.stop.signal_name}" if self.rt.stop.signal_name else ""))
@@ -461,6 +464,16 @@ class Plant:
                 self.registry.stop()
             self._report()
             self._write_latency_log()
+
+    def _idle(self, seq: int) -> None:
+        """``--then idle``: the run's ticks are done; stay up (token, info) until stopped, so
+        every node of the run counts the same ``seq`` ticks and nobody sees the plant vanish."""
+        self.rt.event("run_complete", f"{seq} ticks ({seq * self.dt:.3f} s sim) done; idle until "
+                      "stopped", seq=seq, t=seq * self.dt)
+        while not self.rt.stop:
+            self._poll_registry(seq, seq * self.dt)
+            self.rt.maybe_status(seq * self.dt)
+            self.rt.stop.wait(0.05)
 
     def _write_latency_log(self) -> None:
         if self._latency is None:
@@ -521,6 +534,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"(default), or stop the run with exit code {EXIT_CONTROLLER_FAILED}")
     parser.add_argument("--duration", type=float, default=0.0,
                         help="stop after this many simulated seconds (default: run until stopped)")
+    parser.add_argument("--then", choices=("exit", "idle"), default="exit",
+                        help="when --duration is reached: exit (default), or idle: tick no more "
+                             "but stay up until stopped (the demo: every node then counts the "
+                             "same ticks)")
     parser.add_argument("--wait-for", default="",
                         help="comma-separated node names that must be up before tick 0")
     parser.add_argument("--wait-timeout", type=float, default=30.0,
@@ -550,7 +567,7 @@ def run(args: argparse.Namespace) -> int:
                          duration_s=args.duration,
                          wait_for=tuple(n for n in args.wait_for.split(",") if n),
                          wait_timeout_s=args.wait_timeout, latency_log=args.latency_log,
-                         poses_hz=args.poses_hz)
+                         poses_hz=args.poses_hz, then=args.then)
     opts = network_options(args)
     plant: Plant | None = None
 

@@ -1,6 +1,6 @@
 """A clean `musclenet demo` reads as one: no WARN or ERROR line anywhere in its recording or
-its events (a shutdown is news, not a fault), the bodies are drawn, and the recording was
-compacted."""
+its events (a shutdown is news, not a fault), the bodies are drawn, the recording was
+compacted, and every node counts the same ticks."""
 from __future__ import annotations
 
 import json
@@ -43,3 +43,12 @@ def test_clean_demo_has_no_warning_and_draws_the_bodies(tmp_path: Path) -> None:
     for body in ("torso", "left_upper_arm", "left_ulna", "left_radius", "right_radius", "drop_bag"):
         assert f"/musashi/arms/bodies/{body}" in entities
     assert "compacted" in done.stdout
+    # one count of the run: the plant's ticks = the limbs' frames = the recorder's = the scenario's
+    summary = json.loads((run / "summary.json").read_text())["limbs"]
+    ticks = summary["left_arm"]["frames"]
+    assert ticks == summary["right_arm"]["frames"] == 2250  # 4.5 s at 500 Hz
+    assert f"stopped after {ticks} ticks" in done.stdout
+    streams = json.loads((run / "recorder_stats.json").read_text())["streams"]
+    for limb in ("left_arm", "right_arm"):
+        assert streams[f"musclenet/musashi/{limb}/sensors"]["received"] == ticks
+        assert streams[f"musclenet/musashi/{limb}/command"]["received"] == ticks
