@@ -269,6 +269,7 @@ class Recorder:
         if self.logger.plant_info is None:
             self._note(f"no PlantInfo after {self.args.info_wait:g} s: muscles named by index until it "
                        "answers (still asking)", "WARN")
+            self.rec.send_blueprint(default_blueprint(self.robot))
         if held:
             now = time.monotonic()
             self.first_sample = self.first_sample or now
@@ -400,7 +401,9 @@ def run(args: argparse.Namespace) -> int:
         server = rr.GrpcServerSink(bind_ip=args.bind, port=args.port)
         sinks.append(server)
     rec.set_sinks(*sinks)
-    rec.send_blueprint(default_blueprint(args.robot))
+    # No blueprint yet: one is sent once PlantInfo names the entities (or --info-wait ran out).
+    # Two in one file would be ambiguous: `rerun rrd optimize` need not keep their order, and
+    # the viewer shows the one it read last.
     if args.serve:
         print(f"recorder: serving live viewers; connect one with: rerun --connect {server.uri}", flush=True)
     try:
