@@ -13,7 +13,14 @@ reference (the driver keeps it) and a ``watchdog_hold`` event is published; a li
 process disappears (liveliness) is held at once (``controller_lost``). A limb that misses
 ``--miss-limit`` lockstep deadlines in a row is no longer waited for (``unresponsive``).
 ``--on-unresponsive`` says what then happens to the run: ``continue`` (default; event
-``run_continues``) or ``stop`` (event ``run_stopping``, exit code 3).
+``run_continues``) or ``stop`` (event ``run_stopping``, exit code 3). A limb that said
+goodbye before its token went (``nodes/goodbye.py``) stopped on purpose: it is held too, at
+INFO (``controller_stopped``), and the run goes on whatever the policy.
+
+Every ``--poses-hz`` of sim time it also publishes ``BodyPoses`` on ``plant/poses`` if the
+driver can give them (``Driver.body_poses``; for the recorder's 3D view). With ``--duration``
+it stops ticking after that much sim time and exits, or with ``--then idle`` stays up until
+stopped (event ``run_complete``), so every node of the run counts the same ticks.
 """
 from __future__ import annotations
 
