@@ -2,8 +2,8 @@
 
 Launches ``deploy/local.toml`` (plant in lockstep, both limb processes, posture, recorder,
 scenario; Zenoh peers on loopback, no router, headless) with the demo scenario, writes
-``runs/<id>/`` (the Rerun recording, the trace, a summary) and prints the summary and how to
-open the recording.
+``runs/<id>/`` (the Rerun recording, compacted after the run; the trace; a summary) and prints
+the summary and how to open the recording.
 
 ``--secure`` runs ``deploy/secure/demo.toml`` instead: the same nodes as clients of a TLS
 router with client certificates and access control by certificate name; it makes the
@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 
 from musclenet.nodes.launch_config import LaunchConfig, LaunchConfigError
+from musclenet.nodes.rrd_compact import compact_recording
+from musclenet.nodes.scenario_file import Scenario, ScenarioError
 from musclenet.nodes.summary import format_summary
 from musclenet.nodes.supervisor import run_launch
 
@@ -37,7 +39,12 @@ def default_deploy_dir() -> Path:
 
 def prepare(launch_file: Path, scenario: Path, run_dir: Path) -> LaunchConfig:
     """The launch config with the recorder and scenario writing into ``run_dir`` (a Zenoh
-    config file their arguments name is kept)."""
+    config file their arguments name is kept).
+
+    The plant runs exactly the scenario's duration and then idles until the launch stops it,
+    so the plant's ticks, the limbs' frames, the recorder's frames and the scenario's window
+    are one count (4.5 s at 500 Hz: 2250 everywhere).
+    """
     config = LaunchConfig.from_file(launch_file)
 
     def zenoh_config(name: str) -> tuple[str, ...]:
@@ -47,6 +54,11 @@ def prepare(launch_file: Path, scenario: Path, run_dir: Path) -> LaunchConfig:
 
     config = config.replace_process("recorder", args=("--out", str(run_dir / "recording.rrd"),
                                                       *zenoh_config("recorder")))
+    duration = Scenario.from_file(scenario).duration
+    if duration > 0:
+        plant = config.process("plant")
+        config = config.replace_process("plant", args=(*plant.args, "--duration", f"{duration:g}",
+                                                       "--then", "idle"))
     return config.replace_process("scenario", args=(str(scenario), "--out", str(run_dir),
                                                     *zenoh_config("scenario")))
 
@@ -94,8 +106,8 @@ def run(args: argparse.Namespace) -> int:
         os.chdir(deploy.parent)  # the certificate paths in deploy/secure/*.json5 are relative
     run_dir.mkdir(parents=True, exist_ok=True)
     try:
-        config = prepare(launch_file, scenario, run_dir)
-    except (LaunchConfigError, KeyError) as exc:
+        config = prepare(launch_file, scenario.resolve(), run_dir)
+    except (LaunchConfigError, KeyError, ScenarioError) as exc:
         print(f"musclenet demo: {exc}", file=sys.stderr)
         return 2
     print(f"musclenet demo: {launch_file.name} + {scenario.name} -> {run_dir}", flush=True)
@@ -111,6 +123,8 @@ def run(args: argparse.Namespace) -> int:
         pass
     summary_file = run_dir / "summary.json"
     rrd = run_dir / "recording.rrd"
+    if rrd.is_file():  # after the launch: compacting inside the recorder would eat its grace period
+        print(f"musclenet demo: {compact_recording(rrd)}", flush=True)
     print()
     if summary_file.is_file():
         print(format_summary(json.loads(summary_file.read_text())["limbs"]))

@@ -13,7 +13,9 @@ reference (the driver keeps it) and a ``watchdog_hold`` event is published; a li
 process disappears (liveliness) is held at once (``controller_lost``). A limb that misses
 ``--miss-limit`` lockstep deadlines in a row is no longer waited for (``unresponsive``).
 ``--on-unresponsive`` says what then happens to the run: ``continue`` (default; event
-``run_continues``) or ``stop`` (event ``run_stopping``, exit code 3).
+``run_continues``) or ``stop`` (event ``run_stopping``, exit code 3). A limb that said
+goodbye before its token went (``nodes/goodbye.py``) stopped on purpose: it is held too, at
+INFO (``controller_stopped``), and the run goes on whatever the policy.
 
 A command or base is taken only if its ``t`` is tick ``seq``'s time and its seq comes next
 for its limb's stream without passing the plant's own tick (``StreamOrder`` with the tick as
@@ -23,6 +25,11 @@ horizon: nothing can answer a frame not yet published). Disturbance requests wai
 A lockstep plant starts ticking once the ``--wait-for`` nodes are up or, without
 ``--wait-for``, once its first controller registered; until then it idles. Lockstep is for
 simulation: real hardware does not wait for the network, so run it ``realtime``.
+
+Every ``--poses-hz`` of sim time it also publishes ``BodyPoses`` on ``plant/poses`` if the
+driver can give them (``Driver.body_poses``; for the recorder's 3D view). With ``--duration``
+it stops ticking after that much sim time and exits, or with ``--then idle`` stays up until
+stopped (event ``run_complete``), so every node of the run counts the same ticks.
 """
 from __future__ import annotations
 
@@ -41,8 +48,10 @@ from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescri
 from musclenet.plant.drivers import BUILTIN, DriverSpecError, make_driver, parse_sets
 from musclenet.plant.safety import CommandGate, CommandRejected
 from musclenet.protocol import keys
+from musclenet.protocol.codec import encode
 from musclenet.protocol.messages import (
     BaseReference,
+    BodyPoses,
     DisturbanceRequest,
     MuscleCommand,
     PlantInfo,
@@ -76,6 +85,8 @@ class PlantConfig:
     wait_timeout_s: float = 30.0
     on_unresponsive: str = "continue"  # a limb frozen/lost: keep running (held) or stop the run
     latency_log: str = ""  # write every taken command's timing here (.npz); "" = off, no cost
+    poses_hz: float = 30.0  # BodyPoses per simulated second, if the driver knows them (0: off)
+    then: str = "exit"  # at --duration: "exit", or "idle" (tick no more, stay up until stopped)
 
 
 @dataclass
@@ -162,6 +173,9 @@ class Plant:
         self.loop_cpu_s = 0.0
         self._last_overrun_report = -1e9
         self.monitor: LoopMonitor | None = None
+        #: BodyPoses every this many ticks (0: never; also 0 once the driver has none to give)
+        self._poses_every = max(1, round(self.desc.control_hz / config.poses_hz)) \
+            if config.poses_hz > 0 else 0
 
     def info(self) -> PlantInfo:
         """``robot`` is the key segment served under (``--robot``); the driver's own name for the
@@ -248,7 +262,11 @@ class Plant:
 
     def _poll_registry(self, seq: int = -1, t: float = 0.0) -> None:
         for change in self.registry.poll():
-            if change.info is None:
+            if change.info is None and change.clean:  # a deliberate stop: news, not a fault
+                self.rt.event("node_down", f"{change.kind}/{change.name} stopped", seq=seq, t=t)
+                if change.name in self.limbs:
+                    self._hold(self.limbs[change.name], "controller_stopped", seq, t, level="info")
+            elif change.info is None:
                 self.rt.event("node_down", f"{change.kind}/{change.name} went away", "warn", seq=seq, t=t)
                 if change.name in self.limbs:
                     self.limbs[change.name].commands.reset()  # a new process starts a new chain
@@ -273,11 +291,11 @@ class Plant:
                           "(--on-unresponsive continue)", "warn", seq=seq, t=t)
 
     # -- per tick ---------------------------------------------------------------------------
-    def _hold(self, ch: LimbChannel, why: str, seq: int, t: float) -> None:
+    def _hold(self, ch: LimbChannel, why: str, seq: int, t: float, level: str = "warn") -> None:
         if not ch.held:
             ch.held = True
             ch.target = ch.gate.applied.copy()
-            self.rt.event(why, f"{ch.name} held at its last valid reference", "warn", seq=seq, t=t,
+            self.rt.event(why, f"{ch.name} held at its last valid reference", level, seq=seq, t=t,
                           limb=ch.name)
 
     def _take_command(self, rx: Received, seq: int, t: float, lockstep: bool) -> MuscleCommand | None:
@@ -462,6 +480,22 @@ class Plant:
             if ch.silent_since is None:
                 ch.silent_since = published
 
+    def _publish_poses(self, seq: int, t: float) -> None:
+        """BodyPoses of the state just published as frames, every ``_poses_every`` ticks.
+
+        For viewers only: DROP (a stalled viewer never holds the tick loop) at normal priority.
+        """
+        if not self._poses_every or seq % self._poses_every:
+            return
+        poses = self.driver.body_poses()
+        if poses is None:
+            self._poses_every = 0
+            return
+        key = self.rt.key(keys.PLANT, keys.POSES)
+        self.rt.publisher(key, drop=True).put(encode(BodyPoses(
+            seq=seq, t=t, stamp_ns=time.time_ns(), bodies=poses.names,
+            pos=poses.pos.reshape(-1), quat=poses.quat.reshape(-1))))
+
     # -- main loop --------------------------------------------------------------------------
     def run(self) -> int:
         lockstep = self.cfg.clock == "lockstep"
@@ -492,6 +526,7 @@ class Plant:
                 self._beat()
                 t = seq * self.dt
                 self._publish_frames(seq, t, states)
+                self._publish_poses(seq, t)
                 published = time.monotonic()
                 if lockstep:
                     self._collect_lockstep(seq, t)
@@ -515,6 +550,8 @@ class Plant:
             self.monitor.close()
             self.loop_wall_s = time.monotonic() - wall0
             self.loop_cpu_s = time.process_time() - cpu0  # every thread of the process
+            if seq == n_ticks and self.cfg.then == "idle":
+                self._idle(seq)
             self.rt.event("plant_stopped", f"stopped after {seq} ticks ({seq * self.dt:.3f} s sim, "
                           f"{time.monotonic() - wall0:.2f} s wall)" +
                           (f" by {self.rt.stop.signal_name}" if self.rt.stop.signal_name else ""))
@@ -550,6 +587,16 @@ class Plant:
                           f"{self.dt * 1e3:g} ms; {self.stats.tick_overruns} overruns so far)", "warn",
                           seq=seq, t=t, data={"duration_s": round(period, 6),
                                               "count": float(self.stats.tick_overruns)})
+
+    def _idle(self, seq: int) -> None:
+        """``--then idle``: the run's ticks are done; stay up (token, info) until stopped, so
+        every node of the run counts the same ``seq`` ticks and nobody sees the plant vanish."""
+        self.rt.event("run_complete", f"{seq} ticks ({seq * self.dt:.3f} s sim) done; idle until "
+                      "stopped", seq=seq, t=seq * self.dt)
+        while not self.rt.stop:
+            self._poll_registry(seq, seq * self.dt)
+            self.rt.maybe_status(seq * self.dt)
+            self.rt.stop.wait(0.05)
 
     def _write_latency_log(self) -> None:
         if self._latency is None:
@@ -615,11 +662,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"(default), or stop the run with exit code {EXIT_CONTROLLER_FAILED}")
     parser.add_argument("--duration", type=float, default=0.0,
                         help="stop after this many simulated seconds (default: run until stopped)")
+    parser.add_argument("--then", choices=("exit", "idle"), default="exit",
+                        help="when --duration is reached: exit (default), or idle: tick no more "
+                             "but stay up until stopped (the demo: every node then counts the "
+                             "same ticks)")
     parser.add_argument("--wait-for", default="",
                         help="comma-separated node names that must be up before tick 0 (lockstep "
                              "without it: the first controller that registers)")
     parser.add_argument("--wait-timeout", type=float, default=30.0,
                         help="seconds to wait for --wait-for nodes (default 30)")
+    parser.add_argument("--poses-hz", type=float, default=30.0, metavar="HZ",
+                        help="BodyPoses (every body's world pose, for the recorder's 3D view) per "
+                             "simulated second, if the driver knows them; 0: off (default 30)")
     parser.add_argument("--latency-log", default="", metavar="FILE",
                         help="write each taken command's frame stamp and receive times to FILE "
                              "(.npz; for `musclenet bench`; default: off)")
@@ -643,7 +697,8 @@ def run(args: argparse.Namespace) -> int:
                          miss_limit=args.miss_limit, on_unresponsive=args.on_unresponsive,
                          duration_s=args.duration,
                          wait_for=tuple(n for n in args.wait_for.split(",") if n),
-                         wait_timeout_s=args.wait_timeout, latency_log=args.latency_log)
+                         wait_timeout_s=args.wait_timeout, latency_log=args.latency_log,
+                         poses_hz=args.poses_hz, then=args.then)
     opts = network_options(args)
     plant: Plant | None = None
 
