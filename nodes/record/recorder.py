@@ -38,7 +38,9 @@ from zenoh.handlers import FifoChannel
 
 from musclenet.nodes.record.arm_view import ArmView
 from musclenet.nodes.record.blueprint import default_blueprint
+from musclenet.nodes.record.recorder_info import InfoFetcher
 from musclenet.nodes.record.rerun_log import RecordLogger
+from musclenet.nodes.record.rrd_compact import compact_recording
 from musclenet.nodes.record.stream_stats import StreamStats
 from musclenet.protocol import codec, keys
 from musclenet.protocol.errors import ProtocolError
@@ -54,15 +56,17 @@ DRAIN_MAX_S = 2.0  # longest drain on stop (the run may still be going)
 #: processes CPU and cache on 2 cores, and a recording needs batches, not promptness
 #: (1 ms → 10 ms took the recorder from 0.43–0.46 to 0.37–0.38 of a core in the lockstep bench)
 IDLE_POLL_S = 0.010
+#: on a token's removal, take queued samples for at most this long first (its goodbye)
+GOODBYE_DRAIN_S = 0.2
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_observer_priority_argument(parser)
     """Recording, live-viewer and batching options, plus the shared network flags."""
+    add_observer_priority_argument(parser)
     parser.description = (
-        "Record every stream of one robot ({root}/{robot}/**) to a Rerun .rrd file, "
-        "optionally serving a live viewer. Stops on SIGINT/SIGTERM or after --duration, "
-        "drains, finalizes the file and writes recorder_stats.json next to it.")
+        "Record every stream of one robot ({root}/{robot}/**) to a Rerun .rrd file and, with "
+        "--serve, also to live viewers. Stops on SIGINT/SIGTERM or after --duration, drains, "
+        "finalizes the file (and with --compact compacts it), and writes recorder_stats.json next to it.")
     g = parser.add_argument_group("recording")
     g.add_argument("--out", type=Path, default=None,
                    help="the .rrd file to write (default: runs/<timestamp>/recording.rrd)")
@@ -76,24 +80,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="write a new .rrd every S s of wall time (NAME.0000.rrd, NAME.0001.rrd, "
                         "...): a killed recorder leaves every completed segment readable "
                         "(default: 0, one file)")
+    g.add_argument("--compact", action="store_true",
+                   help="on close, merge the file's many small chunks into few large ones "
+                        "(rerun rrd optimize: 1-10 s more at shutdown, so off by default; "
+                        "`musclenet demo` compacts its recording after the run; one file only)")
     g.add_argument("--serve", action="store_true",
-                   help="also serve the recording to live viewers over gRPC")
+                   help="also serve the recording to live viewers over gRPC on --bind:--port; "
+                        "connect with: rerun --connect rerun+http://127.0.0.1:9876/proxy "
+                        "(the recorder prints the exact URL; late viewers get the history)")
     g.add_argument("--bind", default="127.0.0.1",
                    help="address the gRPC server binds (with --serve; default: 127.0.0.1)")
     g.add_argument("--port", type=int, default=9876, help="gRPC server port (with --serve; default: 9876)")
     g = parser.add_argument_group("content")
-    g.add_argument("--c-prime", type=float, default=15.0,
-                   help="C′ (N) drawn against Δf until a limb's ReflexParams say otherwise (default: 15)")
+    g.add_argument("--c-prime", type=float, default=15.0, metavar="N",
+                   help="the threshold C′ (N) drawn against Δf in the plots until a limb's own "
+                        "ReflexParams (asked from its params queryable) say otherwise; only "
+                        "drawing, the recorder runs no reflex (default: 15, the paper's)")
     g.add_argument("--model", type=Path, default=None,
                    help="MJCF for the 3D view (default: the plant's musashi_arms.xml)")
     g.add_argument("--view-hz", type=float, default=30.0,
                    help="3D view updates per second of sim time (default: 30)")
     g.add_argument("--no-3d", action="store_true", help="do not draw the 3D view")
     g.add_argument("--info-wait", type=float, default=3.0, metavar="S",
-                   help="wait up to S s for PlantInfo before recording (samples queue meanwhile)")
+                   help="wait up to S s for the plant's PlantInfo (muscle and joint names) before "
+                        "logging; samples are held meanwhile (default: 3)")
     g = parser.add_argument_group("batching")
-    g.add_argument("--fifo", type=int, default=100_000,
-                   help="Zenoh subscriber FIFO capacity in samples (default: 100000)")
+    g.add_argument("--queue", "--fifo", dest="fifo", type=int, default=100_000, metavar="N",
+                   help="samples the Zenoh subscription holds while the recorder is busy (a FIFO "
+                        "channel: when it is full, publishers' BLOCK puts wait; --fifo is the "
+                        "old name; default: 100000)")
     g.add_argument("--flush-every", type=int, default=2000,
                    help="send columns after this many messages (default: 2000)")
     g.add_argument("--flush-ms", type=float, default=100.0,
@@ -106,48 +121,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def default_out() -> Path:
     """``runs/<YYYYmmdd-HHMMSS>/recording.rrd`` under the current directory."""
     return Path("runs") / time.strftime("%Y%m%d-%H%M%S") / "recording.rrd"
-
-
-class _InfoFetcher(threading.Thread):
-    """Ask the plant's ``info`` queryable until it answers, then the limbs' ``params``."""
-
-    def __init__(self, session: zenoh.Session, root: str, robot: str, stop: threading.Event) -> None:
-        super().__init__(name="recorder-info", daemon=True)
-        self.session, self.root, self.robot, self.stop = session, root, robot, stop
-        self.out: queue.Queue[PlantInfo | ReflexParams | str] = queue.Queue()
-
-    def _get(self, selector: str, expect: type[Any]) -> list[Any]:
-        found = []
-        for reply in self.session.get(selector, timeout=1.0):
-            if reply.ok is None:
-                continue
-            try:
-                found.append(codec.decode(reply.ok.payload.to_bytes(), expect))
-            except ProtocolError as exc:
-                self.out.put(f"bad reply on {reply.ok.key_expr}: {exc}")
-        return found
-
-    def run(self) -> None:
-        info_key = keys.key(self.root, self.robot, keys.PLANT, keys.INFO)
-        try:
-            while not self.stop.is_set():
-                infos = self._get(info_key, PlantInfo)
-                if infos:
-                    self.out.put(infos[0])
-                    break
-                self.stop.wait(0.5)
-            for _ in range(3):  # limbs may start after the plant: a few tries, then live updates
-                if self.stop.is_set():
-                    return
-                params = self._get(f"{self.root}/{self.robot}/*/{keys.PARAMS}", ReflexParams)
-                for p in params:
-                    self.out.put(p)
-                if params:
-                    return
-                self.stop.wait(1.0)
-        except zenoh.ZError as exc:  # the session closed under us at shutdown
-            if not self.stop.is_set():
-                self.out.put(f"info query failed: {exc}")
 
 
 class Recorder:
@@ -180,13 +153,14 @@ class Recorder:
                                                 lambda q: q.reply(q.key_expr, info))
         self.token = session.liveliness().declare_token(
             keys.liveliness_key(self.root, self.robot, NODE, NODE))
-        self.fetcher = _InfoFetcher(session, self.root, self.robot, self.stop)
+        self.fetcher = InfoFetcher(session, self.root, self.robot, self.stop)
         self.samples = 0
         self.max_batch = 0
         self.t_start = time.monotonic()
         self.first_sample: float | None = None
         self.segments: list[Path] = []
         self.last_sample: float | None = None
+        self.live = False  # samples go straight to the logger (after wait_for_info)
 
     # ------------------------------------------------------------------ callbacks
     def _on_malformed(self, s: StreamStats, exc: ProtocolError) -> None:
@@ -207,8 +181,17 @@ class Recorder:
     # ------------------------------------------------------------------ pieces of the loop
     def poll_side_inputs(self) -> None:
         """Liveliness changes and query answers (PlantInfo, ReflexParams)."""
+        tokens = []
         while (s := self.alive.try_recv()) is not None:
-            self.logger.liveliness(str(s.key_expr), s.kind == zenoh.SampleKind.PUT)
+            tokens.append((str(s.key_expr), s.kind == zenoh.SampleKind.PUT))
+        if self.live and not all(alive for _, alive in tokens):
+            # a goodbye still queued must be seen before the token goes; bounded, since the
+            # others keep publishing (an unbounded drain never returned while the plant ran)
+            until = time.monotonic() + GOODBYE_DRAIN_S
+            while self.drain_batch(5000) and time.monotonic() < until:
+                pass
+        for key, alive in tokens:
+            self.logger.liveliness(key, alive)
         while True:
             try:
                 item = self.fetcher.out.get_nowait()
@@ -235,7 +218,8 @@ class Recorder:
         if view is not None:
             self.view = view
             self.logger.frame_hook = view.update
-            self.rec.log(f"{self.robot}/arms", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+            self.logger.pose_hook = view.poses
+            self.logger.add_statics(view.statics())
 
     def publish_status(self) -> None:
         """One NodeStatus with the recorder's totals."""
@@ -285,6 +269,7 @@ class Recorder:
         if self.logger.plant_info is None:
             self._note(f"no PlantInfo after {self.args.info_wait:g} s: muscles named by index until it "
                        "answers (still asking)", "WARN")
+            self.rec.send_blueprint(default_blueprint(self.robot))
         if held:
             now = time.monotonic()
             self.first_sample = self.first_sample or now
@@ -294,6 +279,7 @@ class Recorder:
             self.logger.ingest(key, payload)
             if i % self.args.flush_every == self.args.flush_every - 1:
                 self.logger.flush(self.rec)
+        self.live = True
 
     def next_segment(self, out: Path) -> Path:
         """Finalize the open segment (if any) and start writing the next one."""
@@ -303,7 +289,8 @@ class Recorder:
         self.rec.set_sinks(rr.FileSink(str(path)))  # closing the old sink writes its footer
         self.rec.send_blueprint(default_blueprint(self.robot, self.logger.plant_info))
         if self.view is not None:
-            self.rec.log(f"{self.robot}/arms", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+            for path, archetype in self.view.statics():
+                self.rec.log(path, archetype, static=True)
         self.segments.append(path)
         if len(self.segments) > 1:
             print(f"recorder: {self.segments[-2]} complete; now writing {path}", flush=True)
@@ -405,14 +392,20 @@ def run(args: argparse.Namespace) -> int:
     on_stop_signal(on_signal)
     out.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream("musclenet", recording_id=recording_id)
+    # Only sim_time and tick: no wall-clock log_time/log_tick on the 3D and static rows, so the
+    # recording's time range is the run's simulated time.
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
     sinks: list[Any] = [rr.FileSink(str(segment_path(out, 0) if args.segment > 0 else out))]
     if args.serve:
         server = rr.GrpcServerSink(bind_ip=args.bind, port=args.port)
         sinks.append(server)
     rec.set_sinks(*sinks)
-    rec.send_blueprint(default_blueprint(args.robot))
+    # No blueprint yet: one is sent once PlantInfo names the entities (or --info-wait ran out).
+    # Two in one file would be ambiguous: `rerun rrd optimize` need not keep their order, and
+    # the viewer shows the one it read last.
     if args.serve:
-        print(f"recorder: live viewer: rerun {server.uri}", flush=True)
+        print(f"recorder: serving live viewers; connect one with: rerun --connect {server.uri}", flush=True)
     try:
         session = open_session(network_options(args))
     except (zenoh.ZError, FileNotFoundError, ValueError) as e:
@@ -438,10 +431,16 @@ def run(args: argparse.Namespace) -> int:
         session.close()
     rec.flush(timeout_sec=30.0)
     rec.disconnect()
+    if args.compact and args.segment <= 0 and out.is_file():
+        print(f"recorder: {compact_recording(out)}", flush=True)
     body = r.report(out, stats_path, recording_id)
     print(r.logger.stats.table(), flush=True)
-    print(f"recorder: stopped ({got[0] if got else 'done'}); {body['samples']} samples in "
-          f"{body['wall_s']:.1f} s; stats in {stats_path}", flush=True)
+    t = r.logger.stats.totals()
+    extra = t["received"] - body["samples"]
+    print(f"recorder: stopped ({got[0] if got else 'done'}) after {body['wall_s']:.1f} s wall, "
+          f"last tick {r.logger.now_tick} at {r.logger.now_t:.3f} s sim; {body['samples']} Zenoh samples "
+          f"+ {extra} liveliness changes and own status = {t['received']} messages in the table; "
+          f"stats in {stats_path}", flush=True)
     return 0
 
 

@@ -117,7 +117,8 @@ def play(rt: NodeRuntime, scenario: Scenario, out: Path, wait_timeout: float,
                     t_last[msg.limb] = max(t_last[msg.limb], msg.t)
         return got
 
-    t_end = scenario.duration - 0.5 / plant.control_hz if scenario.duration > 0 else float("inf")
+    # the window is ticks 0 .. N-1 (t < duration): its last frame is at duration - 1/control_hz
+    t_end = scenario.duration - 1.5 / plant.control_hz if scenario.duration > 0 else float("inf")
     limit = default_max_wall(scenario.duration) if max_wall is None else max_wall
     wall_end = time.monotonic() + (limit if limit > 0 else float("inf"))
     code = 0
