@@ -17,7 +17,7 @@ from typing import NoReturn
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("musclenet.nodes.launch.demo",
              "run the demo: plant, both limbs, posture, recorder; writes runs/<id>/"),
-    "plant": ("musclenet.nodes.plant.process",
+    "plant": ("musclenet.nodes.plant.cli",
               "serve a robot driver (MuJoCo sim, mock, or yours) on Zenoh"),
     "limb": ("musclenet.nodes.limb.node",
              "one limb's stretch reflex (one process per limb)"),

@@ -1,1 +1,4 @@
-"""The robot side: driver interface, MuJoCo and mock drivers, and the plant process."""
+"""The robot side, without any network: the driver interface (``driver.py``) and the registry
+that builds a driver from ``--driver`` (``registry.py``); ``musashi/`` the simulated robot;
+``drivers/`` the other drivers; ``conformance/`` what a driver author runs. The process that
+serves a driver on Zenoh is ``nodes/plant``."""

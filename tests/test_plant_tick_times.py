@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from musclenet.nodes.plant.process import TickTimes
+from musclenet.nodes.plant.tick_stats import TickTimes
 
 
 def test_short_run_drops_the_first_tick() -> None:

@@ -33,33 +33,30 @@ stopped (event ``run_complete``), so every node of the run counts the same ticks
 """
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from musclenet.nodes.plant.collect import Collection
 from musclenet.nodes.plant.controllers import ControllerRegistry
 from musclenet.nodes.plant.disturbance_queue import DisturbanceQueue
-from musclenet.nodes.plant.gate import CommandGate, CommandRejected
-from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription, steps_per_tick
-from musclenet.plant.registry import BUILTIN, DriverSpecError, make_driver, parse_sets
+from musclenet.nodes.plant.gate import CommandGate
+from musclenet.nodes.plant.tick_stats import TickStats, TickTimes
+from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription
 from musclenet.protocol import keys
 from musclenet.protocol.codec import encode
 from musclenet.protocol.messages import (
-    BaseReference,
     BodyPoses,
     DisturbanceRequest,
-    MuscleCommand,
     PlantInfo,
     SensorFrame,
 )
-from musclenet.protocol.runtime.inbox import ChannelInbox, Inbox, Received
+from musclenet.protocol.runtime.inbox import ChannelInbox, Inbox
 from musclenet.protocol.runtime.loop_monitor import LoopMonitor
 from musclenet.protocol.runtime.node import NodeRuntime
-from musclenet.protocol.session import add_network_arguments, network_options
-from musclenet.protocol.stream_order import StreamOrder, tick_time_agrees
+from musclenet.protocol.stream_order import StreamOrder
 
 CLOCKS = ("realtime", "lockstep")
 UNRESPONSIVE_POLICIES = ("continue", "stop")
@@ -108,51 +105,7 @@ class LimbChannel:
     commands: StreamOrder = field(default_factory=StreamOrder)  # order of its commands' seqs
     bases: StreamOrder = field(default_factory=StreamOrder)  # ... and of its bases'
 
-
-class TickTimes:
-    """Wall time (s) of the last ``window`` ticks: the whole period and its phases.
-
-    Phases: publishing the frames (with the previous tick's bookkeeping), collecting the
-    answers (lockstep: the round trip through the controllers; realtime: the pacing), and
-    gating + the driver's write/read. A fixed ring, so a plant that runs for hours does not
-    grow (a list per tick grew by ~60 MB an hour per series at 500 Hz).
-    """
-
-    NAMES = ("period", "publish", "collect", "step")
-
-    def __init__(self, window: int = 1 << 18) -> None:
-        self._rows = np.zeros((window, len(self.NAMES)))
-        self._n = 0
-
-    def add(self, period: float, publish: float, collect: float, step: float) -> None:
-        row = self._rows[self._n % len(self._rows)]
-        row[0], row[1], row[2], row[3] = period, publish, collect, step
-        self._n += 1
-
-    def series(self, name: str) -> np.ndarray:
-        """The kept values of one series, oldest first, without the run's first tick (it
-        includes the start-up)."""
-        w = len(self._rows)
-        col = self._rows[:, self.NAMES.index(name)]
-        if self._n <= w:
-            return col[1:self._n].copy()
-        start = self._n % w
-        return np.concatenate((col[start:], col[:start]))
-
-
-@dataclass
-class TickStats:
-    ticks: int = 0
-    times: TickTimes = field(default_factory=TickTimes)
-    deadline_misses: int = 0
-    stale_commands: int = 0
-    rejected_commands: int = 0
-    applied_commands: int = 0
-    disturbances: int = 0
-    tick_overruns: int = 0  # realtime ticks longer than OVERRUN_PERIODS periods
-
-
-class Plant:
+class Plant(Collection):
     """The plant loop around one driver. ``run()`` returns the process exit code."""
 
     def __init__(self, driver: Driver, rt: NodeRuntime, config: PlantConfig) -> None:
@@ -298,157 +251,6 @@ class Plant:
             ch.target = ch.gate.applied.copy()
             self.rt.event(why, f"{ch.name} held at its last valid reference", level, seq=seq, t=t,
                           limb=ch.name)
-
-    def _take_command(self, rx: Received, seq: int, t: float, lockstep: bool) -> MuscleCommand | None:
-        take_ns = time.time_ns() if self._latency is not None else 0
-        try:
-            parsed = keys.parse_key(rx.key)
-        except ValueError as exc:
-            self.rt.bad_input("command", rx.key, exc, seq=seq, t=t)
-            return None
-        ch = self.limbs.get(parsed.limb)
-        if ch is None:
-            self.rt.bad_input("command", rx.key, f"no limb {parsed.limb!r}", seq=seq, t=t)
-            return None
-        cmd = self.rt.decode_or_count(rx, MuscleCommand, "command")
-        if cmd is None:
-            return None
-        try:
-            ref = ch.gate.check(cmd)
-        except CommandRejected as exc:
-            self.stats.rejected_commands += 1
-            self.rt.bad_input("command", rx.key, exc, seq=seq, t=t)
-            return None
-        if not tick_time_agrees(cmd.seq, cmd.t, self.desc.control_hz):
-            self.rt.bad_input("command", rx.key, f"t {cmd.t!r} is not tick {cmd.seq}'s time", seq=seq, t=t)
-            return None
-        if not ch.commands.check(cmd.seq, time.monotonic(), horizon=seq).accepted \
-                or (lockstep and cmd.seq != seq) or cmd.seq <= ch.last_seq:
-            self.stats.stale_commands += 1
-            self.rt.counters["stale_commands"] += 1
-            return None
-        ch.last_seq = cmd.seq
-        ch.target = ref
-        ch.silent_since = None
-        ch.got_command = True
-        if ch.held:
-            ch.held = False
-            self.rt.event("watchdog_resume", f"{ch.name} commanded again", seq=seq, t=t, limb=ch.name)
-            if lockstep:  # answering the current tick again: wait for it again
-                for node in self.registry.owners(("command", ch.name)):
-                    if not node.responsive:
-                        node.responsive, node.misses = True, 0
-                        self.rt.event("responsive", f"{node.info.kind}/{node.info.name} answers "
-                                      "again; waited for again", seq=seq, t=t, limb=ch.name)
-        self.stats.applied_commands += 1
-        if self._latency is not None:
-            self._latency.append((self._limb_index[ch.name], cmd.seq, cmd.frame_stamp_ns, rx.recv_ns,
-                                  take_ns, cmd.n_active))
-        return cmd
-
-    def _take_base(self, rx: Received, seq: int, t: float) -> BaseReference | None:
-        base = self.rt.decode_or_count(rx, BaseReference, "base")
-        if base is None:
-            return None
-        ch = self.limbs.get(base.limb)
-        if ch is None or not rx.key.endswith(f"/{base.limb}/{keys.BASE}"):
-            self.rt.bad_input("base", rx.key, f"base for {base.limb!r} on the wrong key", seq=seq, t=t)
-            return None
-        if not tick_time_agrees(base.seq, base.t, self.desc.control_hz):
-            self.rt.bad_input("base", rx.key, f"t {base.t!r} is not tick {base.seq}'s time", seq=seq, t=t)
-            return None
-        verdict = ch.bases.check(base.seq, time.monotonic(), horizon=seq)
-        if not verdict.accepted:
-            self.rt.bad_input("base", rx.key, f"{verdict.value} seq {base.seq} (tick {seq})", seq=seq, t=t)
-            return None
-        ch.base_seq = base.seq
-        return base
-
-    def _take_answer(self, rx: Received, seq: int, t: float, lockstep: bool) -> tuple[str, str] | None:
-        """Take a command or base; return the (stream, limb) answer it gives for tick ``seq``."""
-        if rx.key.endswith(f"/{keys.BASE}"):
-            base = self._take_base(rx, seq, t)
-            return ("base", base.limb) if base is not None and base.seq == seq else None
-        cmd = self._take_command(rx, seq, t, lockstep=lockstep)
-        return ("command", cmd.limb) if cmd is not None else None
-
-    def _owed(self, seq: int) -> set[tuple[str, str]]:
-        """Answers due for tick ``seq`` that this plant can receive (others are ignored)."""
-        return {a for a in self.registry.owed(seq)
-                if a[0] in ("command", "base") and a[1] in self.limbs}
-
-    def _collect_lockstep(self, seq: int, t: float) -> None:
-        self._poll_registry(seq, t)  # a controller that joined while nobody was owed owes this tick
-        due = self._owed(seq)
-        deadline = time.monotonic() + self.cfg.deadline_s
-        while due and not self.rt.stop:
-            self._beat()
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                self._missed(seq, t, due)
-                break
-            rx = self.answers.get(timeout=min(remaining, 0.05))
-            ready = [] if rx is None else [rx]
-            ready += self.answers.drain()
-            if self.bases is not None:
-                ready += self.bases.drain()
-            for more in ready:
-                due.discard(self._take_answer(more, seq, t, lockstep=True))  # type: ignore[arg-type]
-            self._poll_registry(seq, t)
-            due &= self._owed(seq)  # nodes that went away owe nothing
-        for node in self.registry.nodes.values():
-            if node.owes(seq) and not (node.owes(seq) & due):
-                node.misses = 0
-
-    def _missed(self, seq: int, t: float, due: set[tuple[str, str]]) -> None:
-        self.stats.deadline_misses += 1
-        self.rt.counters["deadline_misses"] += 1
-        for answer in due:
-            for node in self.registry.owners(answer):
-                node.misses += 1
-                if node.responsive and node.misses >= self.cfg.miss_limit:
-                    node.responsive = False
-                    self.rt.event("unresponsive", f"{node.info.kind}/{node.info.name} missed "
-                                  f"{node.misses} deadlines; no longer waited for", "error", seq=seq, t=t)
-                    self._controller_failed(f"{node.info.kind}/{node.info.name} unresponsive", seq, t)
-        self.rt.event("deadline_miss", f"tick {seq}: no answer within {self.cfg.deadline_s} s from "
-                      f"{sorted(':'.join(a) for a in due)}", "warn", seq=seq, t=t, echo=False)
-
-    def _collect_realtime(self, seq: int, t: float, wall_deadline: float) -> None:
-        while not self.rt.stop:
-            self._beat()
-            remaining = wall_deadline - time.monotonic()
-            if remaining <= 0:  # late (a slow driver): take what came, without waiting
-                for rx in self.answers.drain():
-                    self._take_answer(rx, seq, t, lockstep=False)
-                break
-            rx = self.answers.get(timeout=remaining)
-            if rx is not None:
-                self._take_answer(rx, seq, t, lockstep=False)
-        self._poll_registry(seq, t)
-
-    def _beat(self) -> None:
-        if self.monitor is not None:
-            self.monitor.beat()
-
-    def _watchdog(self, seq: int, t: float) -> None:
-        # on the plant's clock: sim time in lockstep (a tick whose answers took long in wall
-        # time must not change the run); in realtime the wall time since the first frame
-        # published after the limb's newest command: a plant that was itself late (load, a
-        # stall) gave the limb nothing to answer meanwhile, and that is not the limb's silence
-        lockstep = self.cfg.clock == "lockstep"
-        now = time.monotonic()
-        for ch in self.limbs.values():
-            if not ch.got_command or ch.held:
-                continue
-            if lockstep:
-                silent = (seq - ch.last_seq) * self.dt
-            else:
-                silent = 0.0 if ch.silent_since is None else now - ch.silent_since
-            if silent > self.cfg.watchdog_s:
-                self._hold(ch, "watchdog_hold", seq, t)
-                if not lockstep:  # lockstep decides by its deadlines
-                    self._controller_failed(f"{ch.name} sent no command for {silent:.3f} s", seq, t)
 
     def _apply_disturbances(self, seq: int, t: float) -> None:
         for rx in self.requests.drain():
@@ -632,86 +434,3 @@ class Plant:
                        "mean": round(float(np.mean(v)) * 1e6, 1)}
                 for name in TickTimes.NAMES[1:] if (v := self.stats.times.series(name)).size}
         print(f"[plant] summary {json.dumps(summary)}", flush=True)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--driver", default="mujoco",
-                        help="driver: a built-in (" + ", ".join(BUILTIN) + "; default mujoco) or "
-                             "'package.module:Class' (installed, or found in the working directory); "
-                             "see docs/drivers.md")
-    parser.add_argument("--clock", choices=CLOCKS, default="realtime",
-                        help="realtime: paced to the wall clock (hardware); lockstep: step when every "
-                             "registered controller answered the tick, from the first controller's "
-                             "registration (or --wait-for) on (simulation; default: realtime)")
-    parser.add_argument("--control-hz", type=float, default=None,
-                        help="control (sensor frame / command) rate; default: the driver's (500 Hz)")
-    parser.add_argument("--physics-hz", type=float, default=None,
-                        help="physics step rate for simulated drivers; default: the driver's")
-    parser.add_argument("--seed", type=int, default=0, help="random seed of the driver (default 0)")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="driver option (repeatable), e.g. --set tension_noise=0.2")
-    parser.add_argument("--deadline", type=float, default=1.0,
-                        help="lockstep: seconds to wait for a tick's answers (default 1.0)")
-    parser.add_argument("--miss-limit", type=int, default=3,
-                        help="lockstep: consecutive missed deadlines before a node is no longer "
-                             "waited for (unresponsive; default 3)")
-    parser.add_argument("--watchdog", type=float, default=0.1,
-                        help="hold a limb whose commands stopped for this many s (default 0.1)")
-    parser.add_argument("--on-unresponsive", choices=UNRESPONSIVE_POLICIES, default="continue",
-                        help="when a limb is unresponsive (lockstep: --miss-limit deadlines; "
-                             "realtime: the watchdog) or its process is gone: hold it and go on "
-                             f"(default), or stop the run with exit code {EXIT_CONTROLLER_FAILED}")
-    parser.add_argument("--duration", type=float, default=0.0,
-                        help="stop after this many simulated seconds (default: run until stopped)")
-    parser.add_argument("--then", choices=("exit", "idle"), default="exit",
-                        help="when --duration is reached: exit (default), or idle: tick no more "
-                             "but stay up until stopped (the demo: every node then counts the "
-                             "same ticks)")
-    parser.add_argument("--wait-for", default="",
-                        help="comma-separated node names that must be up before tick 0 (lockstep "
-                             "without it: the first controller that registers)")
-    parser.add_argument("--wait-timeout", type=float, default=30.0,
-                        help="seconds to wait for --wait-for nodes (default 30)")
-    parser.add_argument("--poses-hz", type=float, default=30.0, metavar="HZ",
-                        help="BodyPoses (every body's world pose, for the recorder's 3D view) per "
-                             "simulated second, if the driver knows them; 0: off (default 30)")
-    parser.add_argument("--latency-log", default="", metavar="FILE",
-                        help="write each taken command's frame stamp and receive times to FILE "
-                             "(.npz; for `musclenet bench`; default: off)")
-    add_network_arguments(parser)
-
-
-def run(args: argparse.Namespace) -> int:
-    options = parse_sets(args.set)
-    options["seed"] = str(args.seed)
-    for name in ("control_hz", "physics_hz"):
-        if getattr(args, name) is not None:
-            options[name] = str(getattr(args, name))
-    try:
-        if args.control_hz is not None and args.physics_hz is not None:
-            steps_per_tick(args.control_hz, args.physics_hz)  # refuse e.g. 100 Hz physics for 500 Hz ticks
-        driver = make_driver(args.driver, options)
-    except (DriverSpecError, ValueError, DriverError) as exc:
-        print(f"musclenet plant: {exc}", flush=True)
-        return 2
-    config = PlantConfig(clock=args.clock, deadline_s=args.deadline, watchdog_s=args.watchdog,
-                         miss_limit=args.miss_limit, on_unresponsive=args.on_unresponsive,
-                         duration_s=args.duration,
-                         wait_for=tuple(n for n in args.wait_for.split(",") if n),
-                         wait_timeout_s=args.wait_timeout, latency_log=args.latency_log,
-                         poses_hz=args.poses_hz, then=args.then)
-    opts = network_options(args)
-    plant: Plant | None = None
-
-    def info() -> PlantInfo:
-        assert plant is not None
-        return plant.info()
-
-    with NodeRuntime(opts, keys.PLANT, keys.PLANT, info=info) as rt:
-        rt.stop.install()
-        plant = Plant(driver, rt, config)
-        try:
-            return plant.run()
-        except DriverError as exc:  # configure() / activate() failed (errors while running are events)
-            print(f"musclenet plant: the driver could not start: {type(exc).__name__}: {exc}", flush=True)
-            return EXIT_DRIVER_FAILED

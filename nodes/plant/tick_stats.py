@@ -1,0 +1,49 @@
+"""The plant's tick statistics: a fixed ring of tick times and phases, and the counters."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class TickTimes:
+    """Wall time (s) of the last ``window`` ticks: the whole period and its phases.
+
+    Phases: publishing the frames (with the previous tick's bookkeeping), collecting the
+    answers (lockstep: the round trip through the controllers; realtime: the pacing), and
+    gating + the driver's write/read. A fixed ring, so a plant that runs for hours does not
+    grow (a list per tick grew by ~60 MB an hour per series at 500 Hz).
+    """
+
+    NAMES = ("period", "publish", "collect", "step")
+
+    def __init__(self, window: int = 1 << 18) -> None:
+        self._rows = np.zeros((window, len(self.NAMES)))
+        self._n = 0
+
+    def add(self, period: float, publish: float, collect: float, step: float) -> None:
+        row = self._rows[self._n % len(self._rows)]
+        row[0], row[1], row[2], row[3] = period, publish, collect, step
+        self._n += 1
+
+    def series(self, name: str) -> np.ndarray:
+        """The kept values of one series, oldest first, without the run's first tick (it
+        includes the start-up)."""
+        w = len(self._rows)
+        col = self._rows[:, self.NAMES.index(name)]
+        if self._n <= w:
+            return col[1:self._n].copy()
+        start = self._n % w
+        return np.concatenate((col[start:], col[:start]))
+
+
+@dataclass
+class TickStats:
+    ticks: int = 0
+    times: TickTimes = field(default_factory=TickTimes)
+    deadline_misses: int = 0
+    stale_commands: int = 0
+    rejected_commands: int = 0
+    applied_commands: int = 0
+    disturbances: int = 0
+    tick_overruns: int = 0  # realtime ticks longer than OVERRUN_PERIODS periods
