@@ -9,19 +9,22 @@ clock (``time.time_ns()``), used only to measure latency.
 """
 from __future__ import annotations
 
-import functools
 import math
 import numbers
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-import numpy.typing as npt
 
 from musclenet.protocol.errors import ArrayLengthError, NonFiniteError, SchemaError
-from musclenet.protocol.keys import is_name
+from musclenet.protocol.message_base import FloatArray, Message, _finite, all_finite, as_array, wire
+from musclenet.protocol.node_messages import LEVELS, NodeEvent, NodeInfo, NodeStatus
 
-FloatArray = npt.NDArray[np.float64]
+#: the wire API: every message type, the version, and the helpers other layers use
+__all__ = ["BaseReference", "BodyPoses", "CLOCKS", "DisturbanceRequest", "FloatArray", "LEVELS",
+           "LimbInfo", "MESSAGE_TYPES", "Message", "MuscleCommand", "NodeEvent", "NodeInfo",
+           "NodeStatus", "PlantInfo", "PostureTarget", "REFLEX_KINDS", "ReflexEvent", "ReflexParams",
+           "SCHEMA_VERSION", "SensorFrame", "TRIGGERS", "all_finite", "as_array"]
 
 #: Schema version spoken by this code: (major, minor). A different major is refused; a
 #: newer minor is accepted and its unknown fields are ignored.
@@ -29,7 +32,6 @@ SCHEMA_VERSION: tuple[int, int] = (1, 2)
 
 REFLEX_KINDS = ("stretch", "golgi", "reciprocal")
 TRIGGERS = ("tension", "velocity")
-LEVELS = ("debug", "info", "warn", "error")
 CLOCKS = ("realtime", "lockstep")
 
 #: Longest transmission delay an arc may have (s); the paper's arcs have none, nerves 10-50 ms.
@@ -48,103 +50,6 @@ ARC_FLOAT_RANGES: dict[str, tuple[float, bool, float, str]] = {
     "recip_delay": (0.0, False, MAX_DELAY, "s"),
 }
 
-_REQUIRED = object()
-
-
-def wire(kind: str, default: Any = _REQUIRED) -> Any:
-    """A dataclass field annotated with its wire kind (see ``codec.py``)."""
-    if default is _REQUIRED:
-        return field(metadata={"wire": kind})
-    return field(default=default, metadata={"wire": kind})
-
-
-_isfinite = math.isfinite
-
-
-def all_finite(arr: FloatArray) -> bool:
-    """Whether every element of a 1-D float array is finite.
-
-    For the short arrays of a tick (a few dozen muscles) a Python pass over ``tolist()`` is
-    several times cheaper than ``np.isfinite(arr).all()`` (two NumPy calls); long arrays use
-    NumPy. Same answer either way.
-    """
-    if arr.size <= 128:
-        return all(map(_isfinite, arr.tolist()))
-    return bool(np.isfinite(arr).all())
-
-
-def as_array(value: Any, name: str) -> FloatArray:
-    """``value`` as a 1-D float64 array, refusing non-finite elements."""
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.ndim != 1:
-        raise ArrayLengthError(f"{name} must be 1-D, got shape {arr.shape}")
-    if not all_finite(arr):
-        raise NonFiniteError(f"{name} has non-finite values at {np.flatnonzero(~np.isfinite(arr)).tolist()}")
-    return arr
-
-
-def _finite(value: float, name: str) -> None:
-    if not math.isfinite(value):
-        raise NonFiniteError(f"{name} is not finite: {value!r}")
-
-
-class Message:
-    """Mixin: shape checks shared by every message."""
-
-    TYPE: ClassVar[str]
-
-    def __eq__(self, other: object) -> bool:
-        """Field-wise equality; arrays compare element-wise (exactly)."""
-        if type(other) is not type(self):
-            return NotImplemented
-        for f in fields(self):  # type: ignore[arg-type]
-            a, b = getattr(self, f.name), getattr(other, f.name)
-            if isinstance(a, np.ndarray):
-                if not np.array_equal(a, b):
-                    return False
-            elif a != b:
-                return False
-        return True
-
-    __hash__ = None  # type: ignore[assignment]
-
-    def _arrays(self, *names: str) -> None:
-        for name in names:
-            object.__setattr__(self, name, as_array(getattr(self, name), name))
-
-    def _same_length(self, *names: str) -> int:
-        lengths = {name: len(getattr(self, name)) for name in names}
-        if len(set(lengths.values())) > 1:
-            raise ArrayLengthError(f"{self.TYPE}: arrays differ in length: {lengths}")
-        return next(iter(lengths.values()))
-
-    def _nonneg(self, *names: str) -> None:
-        for name in names:
-            if getattr(self, name) < 0:
-                raise SchemaError(f"{self.TYPE}.{name} must be >= 0, got {getattr(self, name)}")
-
-    def _seq_or_none(self, *names: str) -> None:
-        """Tick numbers where -1 means "none": anything below -1 is invalid."""
-        for name in names:
-            if getattr(self, name) < -1:
-                raise SchemaError(f"{self.TYPE}.{name} must be >= -1 (-1: none), got {getattr(self, name)}")
-
-    def expect_shape(self, n_muscles: int, n_joints: int | None = None) -> None:
-        """Raise ``ArrayLengthError`` unless the arrays fit a limb with these counts."""
-        for name, per_joint in _array_fields(type(self)):
-            n = n_joints if per_joint else n_muscles
-            if n is not None and len(getattr(self, name)) != n:
-                raise ArrayLengthError(
-                    f"{self.TYPE}.{name} has {len(getattr(self, name))} elements, expected {n}"
-                )
-
-
-@functools.cache
-def _array_fields(cls: type) -> tuple[tuple[str, bool], ...]:
-    """(name, per joint?) of every f8[] field of a message class (computed once per class:
-    the per-tick shape check ran ``dataclasses.fields`` on every frame)."""
-    return tuple((f.name, f.metadata.get("per") == "joint" or f.name == "joint_angle")
-                 for f in fields(cls) if f.metadata.get("wire") == "f8[]")
 
 
 @dataclass(frozen=True, eq=False)
@@ -497,68 +402,6 @@ class PlantInfo(Message):
             if limb.name == name:
                 return limb
         raise KeyError(f"no limb {name!r}; this robot has {[lb.name for lb in self.limbs]}")
-
-
-@dataclass(frozen=True, eq=False)
-class NodeInfo(Message):
-    """Answer of a node's ``info`` queryable; how lockstep controllers register.
-
-    ``answers``: the streams this node publishes once per answered tick, as
-    "stream:limb" strings (e.g. "command:left_arm", "base:right_arm"); ``period_ticks``:
-    it answers ticks k with k % period_ticks == 0 (1 = every tick, 0 = none).
-    """
-
-    TYPE: ClassVar[str] = "NodeInfo"
-    kind: str = wire("name")
-    name: str = wire("name")
-    answers: tuple[str, ...] = wire("str[]", ())
-    period_ticks: int = wire("int", 0)
-    version: str = wire("str", "")
-    pid: int = wire("int", 0)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "answers", tuple(self.answers))
-        self._nonneg("period_ticks")
-        for entry in self.answers:
-            stream, _, limb = str(entry).partition(":")
-            if not (is_name(stream) and is_name(limb)):
-                raise SchemaError(f"NodeInfo.answers entries must be 'stream:limb', got {entry!r}")
-
-
-@dataclass(frozen=True, eq=False)
-class NodeEvent(Message):
-    """Node -> anyone: something happened (watchdog hold, params applied, bad input, up/down)."""
-
-    TYPE: ClassVar[str] = "NodeEvent"
-    node: str = wire("str")
-    kind: str = wire("name")
-    text: str = wire("str")
-    level: str = wire("name", "info")
-    seq: int = wire("int", -1)
-    t: float = wire("float", 0.0)
-    stamp_ns: int = wire("int", 0)
-    limb: str = wire("str", "")
-    data: dict[str, float] = wire("dict[str,float]", None)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "data", dict(self.data or {}))
-        self._seq_or_none("seq")
-        if self.level not in LEVELS:
-            raise SchemaError(f"NodeEvent.level must be one of {LEVELS}, not {self.level!r}")
-
-
-@dataclass(frozen=True, eq=False)
-class NodeStatus(Message):
-    """Node -> anyone, about once a second: counters (received, published, dropped...)."""
-
-    TYPE: ClassVar[str] = "NodeStatus"
-    node: str = wire("str")
-    stamp_ns: int = wire("int")
-    t: float = wire("float", 0.0)
-    counters: dict[str, float] = wire("dict[str,float]", None)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "counters", dict(self.counters or {}))
 
 
 @dataclass(frozen=True, eq=False)
