@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from musclenet.plant.driver import Disturbance, DriverError
-from musclenet.plant.musashi.mujoco_driver import MujocoDriver, default_config
+from musclenet.plant.musashi.config import default_config
+from musclenet.plant.musashi.mujoco_driver import MujocoDriver
 
 DT = 0.002
 

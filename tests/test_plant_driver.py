@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from musclenet.plant.driver import Disturbance, DriverError
+from musclenet.plant.musashi.config import config_from_options, default_config
 from musclenet.plant.musashi.elastic import ElasticElement
-from musclenet.plant.musashi.mujoco_driver import MujocoDriver, config_from_options, default_config
+from musclenet.plant.musashi.mujoco_driver import MujocoDriver
 
 DT = 0.002  # s, control sample
 

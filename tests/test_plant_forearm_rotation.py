@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from musclenet.plant.musashi.mujoco_driver import BENT_90, MujocoDriver
+from musclenet.plant.musashi.config import BENT_90
+from musclenet.plant.musashi.mujoco_driver import MujocoDriver
 
 TENDON_FRICTION_N = 6.0  # frictionloss of the MJCF's muscle class
 

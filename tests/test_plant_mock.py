@@ -6,7 +6,8 @@ import pytest
 
 from musclenet.plant.driver import DriverError
 from musclenet.plant.drivers.mock import MockDriver
-from musclenet.plant.musashi.mujoco_driver import MujocoDriver, default_config
+from musclenet.plant.musashi.config import default_config
+from musclenet.plant.musashi.mujoco_driver import MujocoDriver
 
 DT = 0.002
 

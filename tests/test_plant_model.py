@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from musclenet.plant.musashi import mjcf_gen, muscle_table
-from musclenet.plant.musashi.mujoco_driver import DOFS, LIMBS, XML_PATH, MujocoDriver, default_config
+from musclenet.plant.musashi.config import DOFS, LIMBS, XML_PATH, default_config
+from musclenet.plant.musashi.mujoco_driver import MujocoDriver
 
 POSTURES = [
     (0.0, 0.0, 0.0, 0.0, 0.0),

@@ -8,7 +8,8 @@ from __future__ import annotations
 import sys
 import time
 
-from musclenet.plant.musashi.mujoco_driver import MujocoConfig, MujocoDriver, default_config
+from musclenet.plant.musashi.config import MujocoConfig, default_config
+from musclenet.plant.musashi.mujoco_driver import MujocoDriver
 
 
 def run_plant_alone(sim_seconds: float = 10.0, config: MujocoConfig | None = None) -> dict:

@@ -1,0 +1,88 @@
+"""The simulated robot's physical parameters (``MujocoConfig``) and how ``--set key=value``
+options become one. Every value's reason: plant/README.md.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from musclenet.plant.driver import (
+    steps_per_tick,
+)
+from musclenet.plant.musashi import muscle_table
+
+XML_PATH = Path(__file__).with_name("musashi_arms.xml")
+LIMBS: dict[str, str] = {"left_arm": "left", "right_arm": "right"}  # limb name -> MJCF prefix
+DOFS = muscle_table.DOF_SUFFIXES
+BENT_90: tuple[float, ...] = (0.0, 0.0, 0.0, -1.57, 0.0)
+
+
+@dataclass(frozen=True)
+class MujocoConfig:
+    """Everything the simulated robot is made of besides the MJCF geometry. SI units."""
+
+    physics_hz: float = 1000.0
+    control_hz: float = 500.0
+    motor_hz: float = 500.0  # rate of the motor driver's tension/speed loop (<= physics_hz)
+    seed: int = 0
+    # sensors
+    tension_noise: float = 0.5  # N, load-cell noise std
+    length_noise: float = 0.0  # m, encoder noise std (encoders are effectively exact)
+    angle_noise: float = 0.002  # rad, potentiometer noise std
+    # elastic element f = f0 (exp(k dn) - 1)
+    elastic_f0: float = 8.0  # N
+    elastic_k: float = 400.0  # 1/m
+    max_tension: float = 500.0  # N, motor / load-cell physical maximum
+    # motor layer (length-based muscle stiffness control on a geared motor)
+    t_const: float = 10.0  # N
+    k_stiff: float = 5000.0  # N/m
+    tension_gain: float = 1.0e-3  # m/s per N
+    v_max: float = 0.12  # m/s
+    a_max: float = 5.0  # m/s^2
+    tau_v: float = 0.005  # s
+    # wire path (overrides the MJCF values when not None)
+    tendon_frictionloss: float | None = None  # N
+    tendon_damping: float | None = None  # N s/m
+    # initial state
+    pretension: float = 30.0  # N, holding tension before gravity balancing
+    min_tension: float = 15.0  # N, floor for the gravity-balanced holding tensions
+    initial_posture: dict[str, tuple[float, ...]] = field(
+        default_factory=lambda: {"left_arm": BENT_90, "right_arm": BENT_90}
+    )
+    settle_seconds: float = 1.0
+    xml_path: str = str(XML_PATH)
+
+    def __post_init__(self) -> None:
+        steps_per_tick(self.control_hz, self.physics_hz)  # a whole number of steps per tick
+        if not 0 < self.motor_hz <= self.physics_hz:
+            raise ValueError("need 0 < motor_hz <= physics_hz")
+        for limb, q in self.initial_posture.items():
+            if limb not in LIMBS or len(q) != len(DOFS):
+                raise ValueError(f"initial_posture[{limb!r}] must be 5 angles of a known limb")
+
+
+def default_config(**overrides: object) -> MujocoConfig:
+    """The default physical configuration, with keyword overrides."""
+    return replace(MujocoConfig(), **overrides)  # type: ignore[arg-type]
+
+
+def config_from_options(options: Mapping[str, str]) -> MujocoConfig:
+    """``MujocoConfig`` from ``key=value`` strings (unknown keys raise ValueError)."""
+    fields = MujocoConfig.__dataclass_fields__
+    kw: dict[str, object] = {}
+    posture = dict(MujocoConfig().initial_posture)
+    for key, value in options.items():
+        if key.startswith("posture_") and key[len("posture_"):] in LIMBS:
+            angles = tuple(float(x) for x in value.split(","))
+            posture[key[len("posture_"):]] = angles
+        elif key == "seed":
+            kw["seed"] = int(value)
+        elif key == "xml_path":
+            kw["xml_path"] = value
+        elif key in fields and key != "initial_posture":
+            kw[key] = None if value.lower() == "none" else float(value)
+        else:
+            raise ValueError(f"MujocoDriver: unknown option {key!r}")
+    kw["initial_posture"] = posture
+    return MujocoConfig(**kw)  # type: ignore[arg-type]
