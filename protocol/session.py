@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import zenoh
@@ -35,7 +35,6 @@ class NetworkOptions:
     lease_ms: int | None = None
     #: a file with one line ``user:password`` (Zenoh user/password authentication)
     credentials_file: Path | None = None
-    extra_json5: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -111,8 +110,6 @@ def make_config(opts: NetworkOptions) -> zenoh.Config:
         config.insert_json5("transport/link/tx/lease", str(int(opts.lease_ms)))
     if opts.credentials_file is not None:
         insert_credentials(config, opts.credentials_file)
-    for key, value in opts.extra_json5.items():
-        config.insert_json5(key, value)
     return config
 
 

@@ -443,13 +443,3 @@ def run(args: argparse.Namespace) -> int:
           f"stats in {stats_path}", flush=True)
     return 0
 
-
-def main(argv: list[str] | None = None) -> int:
-    """Run the recorder outside the ``musclenet`` command (``python -m``)."""
-    parser = argparse.ArgumentParser(prog="musclenet record")
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())
