@@ -34,3 +34,14 @@ class StallDriver(MockDriver):
                 threading.Event().wait()  # never returns: only the loop monitor can end this
             time.sleep(self.stall_s)
         return super().write(t, dt, commands)
+
+
+class ShortfallDriver(MockDriver):
+    """A mock whose motors fall 1 mm short of every reference: ``write`` returns what it
+    applied, which is not what it was asked (tests that the plant reports the former)."""
+
+    SHORTFALL_M = 0.001
+
+    def write(self, t, dt, commands):  # type: ignore[no-untyped-def]
+        applied = super().write(t, dt, commands)
+        return {limb: ref - self.SHORTFALL_M for limb, ref in applied.items()}

@@ -146,3 +146,36 @@ def test_a_plant_that_stalls_once_reports_the_stall_and_its_end_then_goes_on() -
         assert '"stalls": 1' in summary and '"tick_overruns": ' in summary
     finally:
         plant.stop()
+
+
+def test_frames_report_what_the_driver_applied_not_what_the_plant_sent() -> None:
+    """``Driver.write`` returns what was applied; the frames' ref_length is that."""
+    from net_helpers import Collector, key
+    from stall_driver import ShortfallDriver
+
+    from musclenet.plant.drivers.mock import MockConfig
+    from musclenet.protocol.messages import SensorFrame
+    from musclenet.protocol.runtime.children import free_port as port_of
+    from musclenet.protocol.session import NetworkOptions, open_session
+
+    port = port_of()
+    argv = [PY, "-m", "musclenet.nodes.cli", "plant", "--driver", "stall_driver:ShortfallDriver",
+            "--clock", "realtime", "--listen", f"tcp/127.0.0.1:{port}"]
+    env = {"PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
+    plant = Proc("plant", argv, env=env)
+    try:
+        plant.wait_line("[plant] running", 30)
+        with open_session(NetworkOptions(connect=(f"tcp/127.0.0.1:{port}",))) as s:
+            sensors = Collector(s, key("left_arm", "sensors"))
+            deadline = time.monotonic() + 10
+            while len(sensors.messages(SensorFrame)) < 3 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            frames = sensors.messages(SensorFrame)
+            assert frames, plant.output
+            # the plant holds what write(0, 0, {}) returned (rest - 1 mm) and sends it every
+            # tick; the driver applies 1 mm less again, and that is what the frames report
+            sent = MockConfig().rest_length - ShortfallDriver.SHORTFALL_M
+            assert all(abs(v - (sent - ShortfallDriver.SHORTFALL_M)) < 1e-12
+                       for v in frames[-1].ref_length), frames[-1].ref_length
+    finally:
+        plant.stop()

@@ -95,6 +95,9 @@ class LimbChannel:
     gate: CommandGate
     sensors_key: str
     target: np.ndarray  # newest valid reference (before slew limiting)
+    #: what the driver says it applied at its last ``write`` (its return value): the frames
+    #: report this as ``ref_length``, not what the plant asked for
+    applied: np.ndarray | None = None
     got_command: bool = False
     held: bool = False
     base_seq: int = -1
@@ -276,7 +279,8 @@ class Plant(Collection):
             # stamped per limb, just before it is encoded and put: latency is measured from here
             frame = SensorFrame(limb=name, seq=seq, t=t, stamp_ns=time.time_ns(), tension=s.tension,
                                 length=s.length, joint_angle=s.joint_angle,
-                                ref_length=ch.gate.applied, base_seq=ch.base_seq)
+                                ref_length=ch.gate.applied if ch.applied is None else ch.applied,
+                                base_seq=ch.base_seq)
             self.rt.publish(ch.sensors_key, frame, realtime=True)
         published = time.monotonic()
         for ch in self.limbs.values():
@@ -309,6 +313,7 @@ class Plant(Collection):
             refs0 = self.driver.write(0.0, 0.0, {})
             self._setup({name: refs0.get(name, np.asarray(self.desc.limb(name).length_max)) for name in
                          (lb.name for lb in self.desc.limbs)})
+            self._note_applied(refs0)
             self.rt.announce()
             self._announce_keys()
             if not self._wait_for_nodes():
@@ -339,7 +344,7 @@ class Plant(Collection):
                 self._watchdog(seq, t)
                 self._apply_disturbances(seq, t)
                 commands = {name: ch.gate.slew(ch.target) for name, ch in self.limbs.items()}
-                self.driver.write(t, self.dt, commands)
+                self._note_applied(self.driver.write(t, self.dt, commands))
                 states = self.driver.read(t + self.dt, self.dt)
                 now = time.monotonic()
                 self.stats.times.add(now - last_wall, published - last_wall, collected - published,
@@ -374,6 +379,14 @@ class Plant(Collection):
                 self.registry.stop()
             self._report()
             self._write_latency_log()
+
+    def _note_applied(self, applied: dict[str, np.ndarray] | None) -> None:
+        """Keep what ``Driver.write`` returned per limb (a limb it left out, or gave in the wrong
+        shape, falls back to what the gate sent)."""
+        for name, ch in self.limbs.items():
+            got = (applied or {}).get(name)
+            arr = None if got is None else np.asarray(got, dtype=np.float64)
+            ch.applied = arr if arr is not None and arr.shape == ch.gate.applied.shape else None
 
     def _monitor_report(self, kind: str, text: str, level: str, data: dict[str, float]) -> None:
         """The loop monitor's reports, from its thread: events like any other."""
