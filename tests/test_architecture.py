@@ -40,3 +40,13 @@ def test_no_folder_of_modules_lacks_an_init() -> None:
                      if d.is_dir() and d.name != "__pycache__" and any(d.glob("*.py"))
                      and not (d / "__init__.py").exists())
     assert missing == []
+
+
+#: the house rule: a module over this many lines is split along its seams
+MAX_MODULE_LINES = 450
+
+
+def test_no_product_module_is_over_the_line_limit() -> None:
+    big = {str(p.relative_to(ROOT)): n for top in TOPS for p in (ROOT / top).rglob("*.py")
+           if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert big == {}, f"split these along their seams: {big}"
