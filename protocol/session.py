@@ -74,13 +74,11 @@ def network_options(args: argparse.Namespace) -> NetworkOptions:
                           credentials_file=getattr(args, "zenoh_credentials", None))
 
 
-#: Transmission queue (batches) of the REAL_TIME priority. Zenoh's default is 2: a realtime
-#: plant puts two frames per tick on the recorder's link, and when that link's tx thread was
-#: late by more than ``wait_before_drop`` (1 ms; common on a shared 2-core VM) a DROP put lost a
-#: frame: 2-41 sensor frames per 12 s bench run on the recorder's link (a limb's link has the
-#: same queue; not counted there). 16 absorbs those
-#: hiccups (0 in the same runs); a frozen subscriber still fills them, after which each put to
-#: it waits at most ``wait_before_drop`` and drops.
+#: Transmission queue (batches) of the REAL_TIME priority. With Zenoh's default (2) a realtime
+#: DROP put lost frames whenever a link's tx thread was late by more than ``wait_before_drop``
+#: (1 ms; common on a shared 2-core machine); 16 absorbs those hiccups (the figures are in
+#: docs/performance.md). A frozen subscriber still fills them, after which each put to it
+#: waits at most ``wait_before_drop`` and drops.
 REAL_TIME_TX_QUEUE = 16
 _ZENOH_DEFAULT_TX_QUEUE = 2
 
