@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from musclenet.protocol.keys import is_name
-from musclenet.protocol.messages import LimbInfo
+from musclenet.protocol.messages import LimbInfo, limb_named
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -92,10 +92,7 @@ class RobotDescription:
         steps_per_tick(self.control_hz, self.physics_hz)
 
     def limb(self, name: str) -> LimbDescription:
-        for limb in self.limbs:
-            if limb.name == name:
-                return limb
-        raise KeyError(f"no limb {name!r}; this robot has {[lb.name for lb in self.limbs]}")
+        return limb_named(self.limbs, name)
 
 
 @dataclass(frozen=True)

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import field, fields
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -14,6 +15,13 @@ import numpy.typing as npt
 from musclenet.protocol.errors import ArrayLengthError, NonFiniteError, SchemaError
 
 FloatArray = npt.NDArray[np.float64]
+
+
+class _Named(Protocol):
+    name: str
+
+
+L = TypeVar("L", bound=_Named)
 
 
 
@@ -114,3 +122,11 @@ def _array_fields(cls: type) -> tuple[tuple[str, bool], ...]:
     the per-tick shape check ran ``dataclasses.fields`` on every frame)."""
     return tuple((f.name, f.metadata.get("per") == "joint" or f.name == "joint_angle")
                  for f in fields(cls) if f.metadata.get("wire") == "f8[]")
+
+
+def limb_named(limbs: Sequence[L], name: str) -> L:
+    """The limb called ``name`` (``PlantInfo.limb``, ``RobotDescription.limb``), or KeyError."""
+    for limb in limbs:
+        if limb.name == name:
+            return limb
+    raise KeyError(f"no limb {name!r}; this robot has {[lb.name for lb in limbs]}")

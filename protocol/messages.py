@@ -17,14 +17,21 @@ from typing import Any, ClassVar
 import numpy as np
 
 from musclenet.protocol.errors import ArrayLengthError, NonFiniteError, SchemaError
-from musclenet.protocol.message_base import FloatArray, Message, _finite, all_finite, as_array, wire
+from musclenet.protocol.message_base import (
+    FloatArray,
+    Message,
+    _finite,
+    all_finite,
+    as_array,
+    limb_named,
+    wire,
+)
 from musclenet.protocol.node_messages import LEVELS, NodeEvent, NodeInfo, NodeStatus
 
-#: the wire API: every message type, the version, and the helpers other layers use
 __all__ = ["BaseReference", "BodyPoses", "CLOCKS", "DisturbanceRequest", "FloatArray", "LEVELS",
            "LimbInfo", "MESSAGE_TYPES", "Message", "MuscleCommand", "NodeEvent", "NodeInfo",
            "NodeStatus", "PlantInfo", "PostureTarget", "REFLEX_KINDS", "ReflexEvent", "ReflexParams",
-           "SCHEMA_VERSION", "SensorFrame", "TRIGGERS", "all_finite", "as_array"]
+           "SCHEMA_VERSION", "SensorFrame", "TRIGGERS", "all_finite", "as_array", "limb_named"]
 
 #: Schema version spoken by this code: (major, minor). A different major is refused; a
 #: newer minor is accepted and its unknown fields are ignored.
@@ -367,7 +374,8 @@ class LimbInfo(Message):
 
 @dataclass(frozen=True, eq=False)
 class PlantInfo(Message):
-    """Answer of the plant's ``info`` queryable: the robot, its rates, and the clock mode.
+    """Answer of the plant's ``info`` queryable: the driver's ``RobotDescription`` as the plant
+    serves it (without its ``extra``; with the clock, the driver's class, units, watchdog).
 
     ``robot`` is the robot segment of the keys the plant serves under. ``watchdog_s`` and
     ``deadline_s`` (1.2) tell a probe the plant's watchdog and lockstep deadline; 0 means
@@ -398,10 +406,7 @@ class PlantInfo(Message):
             raise SchemaError(f"PlantInfo.clock must be one of {CLOCKS}, not {self.clock!r}")
 
     def limb(self, name: str) -> LimbInfo:
-        for limb in self.limbs:
-            if limb.name == name:
-                return limb
-        raise KeyError(f"no limb {name!r}; this robot has {[lb.name for lb in self.limbs]}")
+        return limb_named(self.limbs, name)
 
 
 @dataclass(frozen=True, eq=False)
