@@ -27,35 +27,21 @@ from musclenet.protocol.message_base import (
     wire,
 )
 from musclenet.protocol.node_messages import LEVELS, NodeEvent, NodeInfo, NodeStatus
+from musclenet.protocol.reflex_params import ARC_FLOAT_RANGES, MAX_DELAY, TRIGGERS, ReflexParams
 
 __all__ = ["BaseReference", "BodyPoses", "CLOCKS", "DisturbanceRequest", "FloatArray", "LEVELS",
            "LimbInfo", "MESSAGE_TYPES", "Message", "MuscleCommand", "NodeEvent", "NodeInfo",
            "NodeStatus", "PlantInfo", "PostureTarget", "REFLEX_KINDS", "ReflexEvent", "ReflexParams",
-           "SCHEMA_VERSION", "SensorFrame", "TRIGGERS", "all_finite", "as_array", "limb_named"]
+           "SCHEMA_VERSION", "SensorFrame", "TRIGGERS", "all_finite", "as_array", "limb_named",
+           "ARC_FLOAT_RANGES", "MAX_DELAY"]
 
 #: Schema version spoken by this code: (major, minor). A different major is refused; a
 #: newer minor is accepted and its unknown fields are ignored.
 SCHEMA_VERSION: tuple[int, int] = (1, 2)
 
 REFLEX_KINDS = ("stretch", "golgi", "reciprocal")
-TRIGGERS = ("tension", "velocity")
 CLOCKS = ("realtime", "lockstep")
 
-#: Longest transmission delay an arc may have (s); the paper's arcs have none, nerves 10-50 ms.
-MAX_DELAY = 0.1
-
-#: ReflexParams arc fields: name -> (lowest, lowest excluded?, highest, unit).
-ARC_FLOAT_RANGES: dict[str, tuple[float, bool, float, str]] = {
-    "stretch_delay": (0.0, False, MAX_DELAY, "s"),
-    "golgi_threshold": (0.0, True, 10_000.0, "N"),
-    "golgi_gain": (0.0, False, 1e-3, "m per N (is it in mm?)"),
-    "golgi_relax": (0.0, False, 0.1, "m (is it in mm?)"),
-    "golgi_recovery": (0.0, True, 60.0, "s"),
-    "golgi_delay": (0.0, False, MAX_DELAY, "s"),
-    "recip_relax": (0.0, False, 0.1, "m (is it in mm?)"),
-    "recip_time": (0.0, True, 60.0, "s"),
-    "recip_delay": (0.0, False, MAX_DELAY, "s"),
-}
 
 
 
@@ -189,81 +175,6 @@ class DisturbanceRequest(Message):
             _finite(float(v), f"params[{k!r}]")
         _finite(self.t_apply, "t_apply")
 
-
-@dataclass(frozen=True, eq=False)
-class ReflexParams(Message):
-    """The stretch-reflex parameters of one limb (SI units).
-
-    ``c_prime``: tension-jump threshold C' (N per sample). ``dl_stretch``: contraction (m).
-    ``dt_loose``: loosening time (s). ``retrigger``: a muscle already in reflex may trigger
-    again (restarting its contraction). ``trigger``: "tension" (Δf > C') or "velocity"
-    (Δl > c_velocity, m per sample). ``inhibition``: per muscle index, the indices inhibited
-    while it reflexes; empty = use the limb's default map. ``apply_seq``: the tick from which
-    a ``params_set`` takes effect (-1: the next frame the limb receives).
-
-    Since schema 1.1, the further reflex arcs (``nodes/reflex/arcs.py``; all off by default, so a
-    1.0 sender's parameters behave as before). ``enabled`` and the fields above are the
-    stretch arc's. Delays (``*_delay``, s, 0 … ``MAX_DELAY``): the arc acts on the sensor
-    frame from t − delay. Golgi tendon reflex (``golgi``): while a muscle's tension exceeds
-    ``golgi_threshold`` (N) its reference is lengthened by ``golgi_gain`` m per N over the
-    threshold, at most ``golgi_relax`` m (``golgi_gain`` = 0: by ``golgi_relax`` at once),
-    returning to 0 linearly over ``golgi_recovery`` s; with ``golgi_inhibits_stretch`` the
-    muscle's stretch reflex is released and blocked while it lasts. Reciprocal innervation
-    (``reciprocal``): a stretch reflex of muscle i lengthens its antagonists by
-    ``recip_relax`` m at once, returning to 0 linearly over ``recip_time`` s.
-    """
-
-    TYPE: ClassVar[str] = "ReflexParams"
-    limb: str = wire("name")
-    c_prime: float = wire("float", 15.0)
-    dl_stretch: float = wire("float", 0.010)
-    dt_loose: float = wire("float", 0.5)
-    enabled: bool = wire("bool", True)
-    retrigger: bool = wire("bool", False)
-    trigger: str = wire("name", "tension")
-    c_velocity: float = wire("float", 0.002)
-    inhibition: tuple[tuple[int, ...], ...] = wire("int[][]", ())
-    apply_seq: int = wire("int", -1)
-    # -- schema 1.1: the further arcs (nodes/reflex/arcs.py) --------------------------------------
-    stretch_delay: float = wire("float", 0.0)  # s
-    golgi: bool = wire("bool", False)
-    golgi_threshold: float = wire("float", 150.0)  # N
-    golgi_gain: float = wire("float", 1e-4)  # m per N over the threshold (0: fixed golgi_relax)
-    golgi_relax: float = wire("float", 0.010)  # m: the cap (gain > 0) or the fixed relaxation
-    golgi_recovery: float = wire("float", 0.5)  # s
-    golgi_delay: float = wire("float", 0.0)  # s
-    golgi_inhibits_stretch: bool = wire("bool", True)
-    reciprocal: bool = wire("bool", False)
-    recip_relax: float = wire("float", 0.005)  # m
-    recip_time: float = wire("float", 0.5)  # s
-    recip_delay: float = wire("float", 0.0)  # s
-
-    def __post_init__(self) -> None:
-        for name in ("c_prime", "dl_stretch", "dt_loose", "c_velocity", *ARC_FLOAT_RANGES):
-            _finite(getattr(self, name), name)
-        for name, (lo, lo_open, hi, unit) in ARC_FLOAT_RANGES.items():
-            value = getattr(self, name)
-            if value < lo or (lo_open and value == lo) or value > hi:
-                low = f"> {lo:g}" if lo_open else f">= {lo:g}"
-                raise SchemaError(f"{name} must be {low} and <= {hi:g} {unit}, got {value}")
-        if self.c_prime <= 0:
-            raise SchemaError(f"c_prime must be > 0 N, got {self.c_prime}")
-        if self.dl_stretch < 0:
-            raise SchemaError(f"dl_stretch must be >= 0 m, got {self.dl_stretch}")
-        if self.dl_stretch > 0.1:
-            raise SchemaError(f"dl_stretch must be <= 0.1 m (is it in mm?), got {self.dl_stretch}")
-        if self.dt_loose <= 0:
-            raise SchemaError(f"dt_loose must be > 0 s, got {self.dt_loose}")
-        if self.c_velocity <= 0:
-            raise SchemaError(f"c_velocity must be > 0 m, got {self.c_velocity}")
-        if self.trigger not in TRIGGERS:
-            raise SchemaError(f"trigger must be one of {TRIGGERS}, not {self.trigger!r}")
-        self._seq_or_none("apply_seq")
-        object.__setattr__(self, "inhibition", tuple(tuple(int(i) for i in row) for row in self.inhibition))
-        n = len(self.inhibition)
-        for row in self.inhibition:
-            if any(i < 0 or i >= n for i in row):
-                raise SchemaError(f"inhibition indices must be in 0..{n - 1}, got {row}")
 
 
 @dataclass(frozen=True, eq=False)

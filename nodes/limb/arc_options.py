@@ -1,7 +1,8 @@
 """Command-line flags of the further reflex arcs (``musclenet limb``; fields of ReflexParams).
 
 Kept out of ``nodes/limb/node.py`` so the limb's own code stays about the process. Every flag maps
-to one ``ReflexParams`` field (``docs/protocol.md`` §6.6 gives units, defaults and ranges);
+to one ``ReflexParams`` field and takes its help from the field's metadata
+(``protocol/reflex_params.py``; ``docs/protocol.md`` §6.6 gives units, defaults and ranges);
 a flag left out keeps the value from the defaults or the ``--params`` TOML file.
 """
 from __future__ import annotations
@@ -9,19 +10,13 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-#: (flag, ReflexParams field, help). Values are SI: s, N, m, m per N.
-ARC_FLOAT_FLAGS: tuple[tuple[str, str, str], ...] = (
-    ("--stretch-delay", "stretch_delay", "stretch arc transmission delay in s (0 … 0.1; default 0)"),
-    ("--golgi-threshold", "golgi_threshold", "Golgi: tension threshold in N (default 150)"),
-    ("--golgi-gain", "golgi_gain", "Golgi: relaxation in m per N over the threshold (default 1e-4; "
-                                   "0: fixed --golgi-relax)"),
-    ("--golgi-relax", "golgi_relax", "Golgi: largest (or fixed) relaxation in m (default 0.010)"),
-    ("--golgi-recovery", "golgi_recovery", "Golgi: recovery time in s (default 0.5)"),
-    ("--golgi-delay", "golgi_delay", "Golgi: transmission delay in s (0 … 0.1; default 0)"),
-    ("--recip-relax", "recip_relax", "reciprocal: antagonist relaxation in m (default 0.005)"),
-    ("--recip-time", "recip_time", "reciprocal: return time in s (default 0.5)"),
-    ("--recip-delay", "recip_delay", "reciprocal: extra delay after the stretch trigger in s (default 0)"),
-)
+from musclenet.protocol.reflex_params import FLAG_FIELDS, flag_of
+
+#: the stretch arc's float fields: the limb's own flags (``musclenet limb --help``'s top group)
+STRETCH_FLOATS = ("c_prime", "dl_stretch", "dt_loose", "c_velocity")
+#: (flag, ReflexParams field, help) of the further arcs' floats, from the fields' metadata
+ARC_FLOAT_FLAGS: tuple[tuple[str, str, str], ...] = tuple(
+    (flag_of(name), name, help_) for name, help_ in FLAG_FIELDS.items() if name not in STRETCH_FLOATS)
 
 
 def add_arc_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,9 +47,13 @@ def arc_values(args: argparse.Namespace) -> dict[str, Any]:
 
 
 #: ReflexParams float fields the experiment runner and the tuner may set, with their limb flags.
-FLOAT_FLAGS: dict[str, str] = {"c_prime": "--c-prime", "dl_stretch": "--dl-stretch", "dt_loose": "--dt-loose",
-                               "c_velocity": "--c-velocity",
-                               **{name: flag for flag, name, _ in ARC_FLOAT_FLAGS}}
+FLOAT_FLAGS: dict[str, str] = {name: flag_of(name) for name in FLAG_FIELDS}
+
+
+def add_stretch_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--c-prime``, ``--dl-stretch``, ``--dt-loose``, ``--c-velocity`` (help from the fields)."""
+    for name in STRETCH_FLOATS:
+        parser.add_argument(flag_of(name), type=float, default=None, dest=name, help=FLAG_FIELDS[name])
 
 
 def limb_flags(values: dict[str, Any]) -> list[str]:

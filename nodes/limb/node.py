@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from musclenet.nodes.limb.arc_options import add_arc_arguments, arc_values
+from musclenet.nodes.limb.arc_options import add_arc_arguments, add_stretch_arguments, arc_values
 from musclenet.nodes.reflex import arcs
 from musclenet.protocol import keys
 from musclenet.protocol.codec import decode_as, encode
@@ -388,16 +388,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--limb", required=True, help="the limb this process serves, e.g. left_arm")
     parser.add_argument("--params", type=Path, default=None,
                         help="TOML file of reflex parameters ([reflex] table or top level)")
-    parser.add_argument("--c-prime", type=float, default=None, dest="c_prime",
-                        help="tension-jump threshold C' in N per sample (default 15)")
-    parser.add_argument("--dl-stretch", type=float, default=None, dest="dl_stretch",
-                        help="reflex contraction in m (default 0.010 = the paper's 10 mm)")
-    parser.add_argument("--dt-loose", type=float, default=None, dest="dt_loose",
-                        help="loosening time in s (default 0.5)")
+    add_stretch_arguments(parser)
     parser.add_argument("--trigger", choices=reflex_triggers(), default=None,
                         help="'tension' (Δf > C', default) or 'velocity' (Δstretch > --c-velocity)")
-    parser.add_argument("--c-velocity", type=float, default=None, dest="c_velocity",
-                        help="velocity trigger threshold in m per sample (default 0.002)")
     parser.add_argument("--no-reflex", action="store_true", help="start with the reflex disabled")
     parser.add_argument("--retrigger", action="store_true",
                         help="let a muscle in reflex trigger again (restarting its contraction)")

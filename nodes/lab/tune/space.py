@@ -11,22 +11,14 @@ from musclenet.nodes.lab.experiment.defs import (
 )
 from musclenet.protocol.errors import ProtocolError
 from musclenet.protocol.messages import ReflexParams
+from musclenet.protocol.reflex_params import tunable
 
-#: Default search ranges (low, high, log scale) of the stretch reflex: around the paper's
-#: C'=15 N, Δl=10 mm, Δt_loose=0.5-5 s.
-STRETCH_SPACE: dict[str, tuple[float, float, bool]] = {
-    "c_prime": (8.0, 30.0, False),
-    "dl_stretch": (0.002, 0.030, False),
-    "dt_loose": (0.1, 5.0, True),
-}
-#: Ranges added by ``--arcs`` (the switch is set on as a fixed value).
+#: Default search ranges (low, high, log scale), from the ReflexParams fields' metadata: the
+#: stretch reflex around the paper's C'=15 N, Δl=10 mm, Δt_loose=0.5-5 s, and the ranges
+#: ``--arcs`` adds (the arc's switch is then set on as a fixed value).
+STRETCH_SPACE: dict[str, tuple[float, float, bool]] = tunable("stretch")
 ARC_SPACES: dict[str, dict[str, tuple[float, float, bool]]] = {
-    "golgi": {"golgi_threshold": (80.0, 300.0, False), "golgi_gain": (0.0, 5e-4, False),
-              "golgi_recovery": (0.05, 1.0, True)},
-    "reciprocal": {"recip_relax": (0.0, 0.010, False), "recip_time": (0.1, 1.0, True)},
-    "delays": {"stretch_delay": (0.0, 0.05, False), "golgi_delay": (0.0, 0.05, False),
-               "recip_delay": (0.0, 0.05, False)},
-}
+    arc: tunable(arc) for arc in ("golgi", "reciprocal", "delays")}
 ARC_SWITCHES = {"golgi": "golgi", "reciprocal": "reciprocal"}
 
 
