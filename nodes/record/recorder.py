@@ -23,10 +23,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import os
 import queue
 import sys
-import threading
 import time
 import uuid
 from pathlib import Path
@@ -44,10 +42,10 @@ from musclenet.nodes.record.rrd_compact import compact_recording
 from musclenet.nodes.record.stream_stats import StreamStats
 from musclenet.protocol import codec, keys
 from musclenet.protocol.errors import ProtocolError
-from musclenet.protocol.messages import NodeInfo, NodeStatus, PlantInfo, ReflexParams
+from musclenet.protocol.messages import NodeStatus, PlantInfo, ReflexParams
+from musclenet.protocol.runtime.node import NodeRuntime
 from musclenet.protocol.runtime.priority import add_observer_priority_argument, yield_cpu_to_control_loop
-from musclenet.protocol.runtime.stop_signals import on_stop_signal
-from musclenet.protocol.session import add_network_arguments, network_options, open_session
+from musclenet.protocol.session import add_network_arguments, network_options
 
 NODE = "recorder"
 STATS_FILE = "recorder_stats.json"
@@ -126,9 +124,10 @@ def default_out() -> Path:
 class Recorder:
     """The recorder's state: session objects, Rerun stream, logger, timers."""
 
-    def __init__(self, args: argparse.Namespace, session: zenoh.Session, rec: rr.RecordingStream,
-                 stop: threading.Event) -> None:
-        self.args, self.session, self.rec, self.stop = args, session, rec, stop
+    def __init__(self, args: argparse.Namespace, rt: NodeRuntime, rec: rr.RecordingStream) -> None:
+        assert rt.session is not None
+        session = rt.session
+        self.args, self.rt, self.session, self.rec, self.stop = args, rt, session, rec, rt.stop
         opts = network_options(args)
         self.root, self.robot = opts.root, opts.robot
         self._malformed_report = 0.0
@@ -146,13 +145,9 @@ class Recorder:
                                                     encoding=zenoh.Encoding("application/msgpack"),
                                                     congestion_control=zenoh.CongestionControl.DROP,
                                                     allowed_destination=zenoh.Locality.REMOTE)
-        # Our info (answers nothing: the plant must not wait for us) before our token, so a
-        # plant that finds the token gets an answer at once instead of a query timeout.
-        info = codec.encode(NodeInfo(kind=NODE, name=NODE, pid=os.getpid()))
-        self.info_q = session.declare_queryable(keys.key(self.root, self.robot, NODE, keys.INFO),
-                                                lambda q: q.reply(q.key_expr, info))
-        self.token = session.liveliness().declare_token(
-            keys.liveliness_key(self.root, self.robot, NODE, NODE))
+        # Our info (answers nothing: the plant must not wait for us) and token, declared by the
+        # node shell after the subscriptions above, as every node does.
+        rt.announce()
         self.fetcher = InfoFetcher(session, self.root, self.robot, self.stop)
         self.samples = 0
         self.max_batch = 0
@@ -344,7 +339,7 @@ class Recorder:
     def close(self) -> None:
         """Undeclare everything on the session (the session itself is closed by ``run``)."""
         self.stop.set()
-        for obj in (self.sub, self.alive, self.status_pub, self.token):
+        for obj in (self.sub, self.alive, self.status_pub):
             with contextlib.suppress(zenoh.ZError):
                 obj.undeclare()
 
@@ -382,14 +377,6 @@ def run(args: argparse.Namespace) -> int:
         return 2
     stats_path: Path = args.stats or out.with_name(STATS_FILE)
     recording_id = args.recording_id or str(uuid.uuid4())
-    stop = threading.Event()
-    got: list[str] = []
-
-    def on_signal(name: str) -> None:
-        got.append(name)
-        stop.set()
-
-    on_stop_signal(on_signal)
     out.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream("musclenet", recording_id=recording_id)
     # Only sim_time and tick: no wall-clock log_time/log_tick on the 3D and static rows, so the
@@ -406,14 +393,15 @@ def run(args: argparse.Namespace) -> int:
     # the viewer shows the one it read last.
     if args.serve:
         print(f"recorder: serving live viewers; connect one with: rerun --connect {server.uri}", flush=True)
+    rt = NodeRuntime(network_options(args), NODE, NODE, info=lambda: rt.node_info())
     try:
-        session = open_session(network_options(args))
+        rt.__enter__()  # the session and the stop signals, as for every node
     except (zenoh.ZError, FileNotFoundError, ValueError) as e:
         print(f"musclenet record: error: cannot join the Zenoh network: {e}", file=sys.stderr)
         rec.disconnect()
         return 1
     try:
-        r = Recorder(args, session, rec, stop)
+        r = Recorder(args, rt, rec)
         if args.segment > 0:
             r.segments.append(segment_path(out, 0))
         r.fetcher.start()
@@ -427,8 +415,9 @@ def run(args: argparse.Namespace) -> int:
             r.drain_and_finish()
         finally:
             r.close()
+        rt.goodbye()
     finally:
-        session.close()
+        rt.close()
     rec.flush(timeout_sec=30.0)
     rec.disconnect()
     if args.compact and args.segment <= 0 and out.is_file():
@@ -437,7 +426,7 @@ def run(args: argparse.Namespace) -> int:
     print(r.logger.stats.table(), flush=True)
     t = r.logger.stats.totals()
     extra = t["received"] - body["samples"]
-    print(f"recorder: stopped ({got[0] if got else 'done'}) after {body['wall_s']:.1f} s wall, "
+    print(f"recorder: stopped ({rt.stop.signal_name or 'done'}) after {body['wall_s']:.1f} s wall, "
           f"last tick {r.logger.now_tick} at {r.logger.now_t:.3f} s sim; {body['samples']} Zenoh samples "
           f"+ {extra} liveliness changes and own status = {t['received']} messages in the table; "
           f"stats in {stats_path}", flush=True)

@@ -67,6 +67,10 @@ class StopFlag:
     def __bool__(self) -> bool:
         return self._event.is_set()
 
+    def is_set(self) -> bool:
+        """Whether the node was told to stop (as ``threading.Event.is_set``)."""
+        return self._event.is_set()
+
     def wait(self, timeout: float) -> bool:
         return self._event.wait(timeout)
 
