@@ -3,7 +3,7 @@
 Whatever implements the plant (``musclenet plant`` with any driver, or a program in another
 language speaking docs/protocol.md) is treated as a black box: this node only queries,
 subscribes and publishes what the protocol defines. The checks and what each verifies are
-``conformance_checks.NETWORK_CHECKS``; the verdicts themselves are pure functions in
+``checks.NETWORK_CHECKS``; the verdicts themselves are pure functions in
 ``plant/conformance/checks.py``.
 
 Active checks move one muscle of one limb (``--limb``) by a few millimetres (``--step``)

@@ -1,7 +1,7 @@
 """The driver checks: a Python driver exercised through the ``Driver`` interface, no network.
 
 ``check_driver(MyDriver)`` returns one ``CheckResult`` per ``DRIVER_CHECKS`` entry; the shared
-result types and verdicts are in ``conformance_checks`` (also the documented import path of
+result types and verdicts are in ``checks`` (also an import path of
 ``check_driver``).
 """
 from __future__ import annotations

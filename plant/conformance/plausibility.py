@@ -3,7 +3,7 @@
 The mistakes a driver for real hardware most likely makes: lengths in mm instead of m, a load
 cell whose sign is inverted (negative tension) or reported in the wrong unit, joint angles in
 degrees or outside the declared limits. Used by the ``plausible_values`` checks of
-``conformance_checks`` (driver and network). Tolerances are in the ``*_slack`` functions.
+``checks`` (driver and network). Tolerances are in the ``*_slack`` functions.
 """
 from __future__ import annotations
 

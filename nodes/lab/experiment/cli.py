@@ -2,7 +2,7 @@
 
 Each condition runs the real process network of ``deploy/local.toml`` (plant in lockstep,
 both limb processes, posture, recorder, scenario) with a generated scenario, then metrics
-(``exp_metrics.py``) are computed from the run's trace. Writes into DIR: per condition
+(``metrics.py``) are computed from the run's trace. Writes into DIR: per condition
 ``<exp>/<cond>/`` (recording.rrd, trace.npz, scenario.json, launch.log, outcome.json),
 ``<exp>.png`` figures, ``results.md`` (ours next to the paper's, and a line per claim of the
 paper, ``exp_claims.py``) and ``results.json``.
