@@ -3,9 +3,10 @@
 It joins the test's loopback network (127.0.0.1, the test's port), subscribes to
 ``musclenet/**``, remembers the last payloads of every key it has seen, and sprays those keys
 at ``rate`` messages per second with: random bytes, truncated copies, single-bit-flipped
-copies of real payloads, wrong-shaped msgpack (a real message with one field of the wrong
-type, or missing), 256 KB blobs, replays of old messages, copies with a far-future ``seq``
-(with ``t`` made to agree, or not), and copies whose body names another or an unknown limb.
+copies of real payloads, wrong-shaped msgpack (a real message with one field of the
+wrong type, or missing, such that it no longer decodes), 256 KB blobs, replays of old
+messages, copies with a far-future ``seq`` (with ``t`` made to agree, or not), and copies
+whose body names another or an unknown limb.
 Everything it does comes from one ``random.Random(seed)``. The copies it edits on purpose
 (wrong shape, future seq, other limb) it seals with a fresh ``crc`` as a deliberate forger
 would; the corrupted ones (bit flips, truncations) it does not, as a broken one would not.
@@ -22,7 +23,8 @@ from typing import Any
 import msgpack
 import zenoh
 
-from musclenet.protocol.codec import pack_body
+from musclenet.protocol.codec import decode, pack_body
+from musclenet.protocol.errors import ProtocolError
 
 #: kinds of forgery and their weights (big blobs are rare: they cost every receiver a copy)
 ATTACKS = {"random": 3, "truncated": 3, "bitflip": 6, "wrong_shape": 3, "blob": 0.2,
@@ -113,7 +115,14 @@ class RoguePeer:
             if not isinstance(body.get("limb"), str) or not body["limb"]:
                 return None
             body["limb"] = rng.choice(["ghost", "leg", "left_arm", "right_arm"])
-        return pack_body(body)
+        forged = pack_body(body)
+        if kind == "wrong_shape" and _decodes(forged):
+            # dropping a field that has a default (or setting one to None) can leave a valid
+            # message: a new, well-formed request (an impact with default parameters, say), not
+            # a wrong-shaped one. A peer without authentication may send those and they are
+            # applied (docs/reliability.md); this attack is about messages that must be refused.
+            return None
+        return forged
 
     def _spray(self) -> None:
         kinds, weights = list(ATTACKS), list(ATTACKS.values())
@@ -142,6 +151,14 @@ class RoguePeer:
                 self._stop.wait(delay)
             elif delay < -0.1:
                 next_t = time.monotonic()  # fell behind (a loaded machine): do not burst
+
+
+def _decodes(payload: bytes) -> bool:
+    try:
+        decode(payload)
+    except ProtocolError:
+        return False
+    return True
 
 
 def _body(payload: bytes) -> dict[str, Any] | None:
