@@ -57,6 +57,11 @@ class MujocoConfig:
     # wire path (overrides the MJCF values when not None)
     tendon_frictionloss: float | None = None  # N
     tendon_damping: float | None = None  # N s/m
+    # the dropped bag's contact with the forearms (MuJoCo solref of its contact pairs): the time
+    # constant (s) and damping ratio of a cloth bag around a dumbbell, soft and lossy; they decide
+    # how much of the drop's energy reaches the elbow (disturbances.set_bag_contact)
+    bag_timeconst: float = 0.03
+    bag_dampratio: float = 1.5
     # initial state
     pretension: float = 30.0  # N, holding tension before gravity balancing
     min_tension: float = 15.0  # N, floor for the gravity-balanced holding tensions
@@ -81,6 +86,11 @@ class MujocoConfig:
             raise ValueError("need gate_max_rate > 0 m/s")
         if not (self.stiction_ratio >= 1.0 and self.stiction_v > 0):
             raise ValueError("need stiction_ratio >= 1 and stiction_v > 0 m/s")
+        if not (self.bag_timeconst >= 2.0 / self.physics_hz and self.bag_dampratio > 0):
+            # MuJoCo clamps a contact's time constant to two steps: a shorter one would not be
+            # the contact asked for
+            raise ValueError(f"need bag_timeconst >= 2 physics steps ({2.0 / self.physics_hz:g} s) "
+                             f"and bag_dampratio > 0, got {self.bag_timeconst}, {self.bag_dampratio}")
         for name in ("tension_loop_hz", "impact_rise_time"):
             value = getattr(self, name)
             if value is not None and not value > 0:

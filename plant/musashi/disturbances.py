@@ -58,6 +58,22 @@ def _params(req: Disturbance) -> dict[str, float | None]:
 PARKED_BODIES = ("drop_bag", "dumbbell")
 
 
+def set_bag_contact(m: mujoco.MjModel, timeconst: float, dampratio: float) -> int:
+    """Give every contact pair of the dropped bag (any of its geoms against a forearm) the
+    solref (``timeconst`` s, ``dampratio``): MuJoCo's spring-damper contact whose stiffness
+    falls as 1/timeconst² (a softer bag: a longer contact, a lower peak force) and whose
+    damping ratio above 1 makes it lossy without a bounce. Returns how many pairs it set."""
+    bag = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "drop_bag")
+    n = 0
+    for i in range(m.npair):
+        if bag in (m.geom_bodyid[m.pair_geom1[i]], m.geom_bodyid[m.pair_geom2[i]]):
+            m.pair_solref[i] = (timeconst, dampratio)
+            n += 1
+    if n == 0:
+        raise DriverError("the model has no contact pair of the drop_bag body")
+    return n
+
+
 def sleep_parked(m: mujoco.MjModel) -> None:
     """Let MuJoCo start the parked bodies asleep (its sleeping islands): every ``MjData`` made
     afterwards, and every ``mj_resetData``, skips them until a request moves them.

@@ -36,7 +36,7 @@ from musclenet.plant.musashi.config import (
     config_from_options,
     default_config,
 )
-from musclenet.plant.musashi.disturbances import Disturbances, sleep_parked
+from musclenet.plant.musashi.disturbances import Disturbances, set_bag_contact, sleep_parked
 from musclenet.plant.musashi.elastic import ElasticElement
 from musclenet.plant.musashi.friction import WireStiction
 from musclenet.plant.musashi.impact import ImpactProfile
@@ -67,6 +67,7 @@ class MujocoDriver(ArmKinematics, Driver):
         if self.cfg.tendon_damping is not None:
             self.m.tendon_damping[self.tendon_ids] = self.cfg.tendon_damping
         self.m.actuator_ctrlrange[self.actuator_ids] = (-self.cfg.max_tension, 0.0)
+        set_bag_contact(self.m, self.cfg.bag_timeconst, self.cfg.bag_dampratio)
         if self.cfg.sleep_parked:
             sleep_parked(self.m)
         self._scratch = mujoco.MjData(self.m)
