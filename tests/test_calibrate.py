@@ -3,6 +3,7 @@ and a study over a fake runner (outputs, options passed, resume)."""
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import tomllib
 from pathlib import Path
@@ -11,7 +12,7 @@ from typing import Any
 import pytest
 
 from musclenet.nodes.lab.calibrate import cli as calibrate
-from musclenet.nodes.lab.calibrate.calibrator import CalibrationConfig, Calibrator, trial_options
+from musclenet.nodes.lab.calibrate.calibrator import CalibrationConfig, Calibrator, Job, trial_options
 from musclenet.nodes.lab.calibrate.objective import objective, residual, residuals
 from musclenet.nodes.lab.calibrate.preset import CalTarget, default_preset_path, load_preset, parse_preset
 from musclenet.nodes.lab.experiment.defs import EXPERIMENTS, Condition, Experiment
@@ -150,6 +151,35 @@ def test_a_study_passes_the_options_writes_outputs_and_resumes(tmp_path: Path) -
     cfg.overrides = {"spacing": 1.0}
     with pytest.raises(ValueError, match="different calibration"):
         Calibrator(cfg, again, log=lambda _: None)
+
+
+def test_workers_run_trials_together_and_a_failed_run_fails_only_its_trial(tmp_path: Path) -> None:
+    preset = load_preset(PRESET)
+    one = FakeRunner()
+    batches: list[list[Job]] = []
+
+    def batch(jobs: list[Job]) -> list[dict[str, Any] | Exception]:
+        batches.append(jobs)
+        out: list[dict[str, Any] | Exception] = [one(j.exp, j.cond, j.params, j.plant) for j in jobs]
+        if len(batches) == 1:
+            out[-1] = RuntimeError("the lift's launch failed")  # the second trial's last run
+        return out
+
+    cfg = CalibrationConfig(preset=preset, trials=5, out=tmp_path, workers=2)
+    assert Calibrator(cfg, log=lambda _: None, batch=batch).run() == 0
+    assert [len(b) for b in batches] == [8, 8, 4]  # two trials x four experiments, then the last
+    assert len({j.cond.name for j in batches[0]}) == 2
+    plants = {j.cond.name: j.plant for j in batches[0]}
+    assert len({tuple(p) for p in plants.values()}) == 2  # each trial its own plant options
+    rows = json.loads((tmp_path / "trials.json").read_text())["trials"]
+    states = sorted(r["state"] for r in rows)
+    assert states == ["COMPLETE"] * 4 + ["FAIL"]
+    assert any("lift" in (r["error"] or "") for r in rows)
+    # the start-up slots do not depend on the workers: a sequential study asks the same first ones
+    seq = CalibrationConfig(preset=preset, trials=2, out=tmp_path / "seq", workers=1)
+    assert Calibrator(seq, FakeRunner(), log=lambda _: None).run() == 0
+    seq_rows = json.loads((tmp_path / "seq" / "trials.json").read_text())["trials"]
+    assert [r["params"] for r in seq_rows] == [r["params"] for r in rows[:2]]
 
 
 def test_trial_options_hold_the_unsearched_at_their_default() -> None:

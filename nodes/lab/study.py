@@ -176,3 +176,47 @@ def take_slot(study: Any, distributions: dict[str, Any]) -> Any | None:
         trial.set_user_attr(SURPLUS, True)
         study.tell(trial, state=optuna.trial.TrialState.FAIL)
     return None
+
+
+def random_point(seed: int, distributions: dict[str, Any]) -> dict[str, float]:
+    """A random start-up trial's parameters: what TPE's own random start-up would draw with its
+    sampler seeded ``seed``, as a pure function of (seed, distributions)."""
+    import optuna
+
+    rs = optuna.samplers.RandomSampler(seed=seed)
+    return {name: rs.sample_independent(None, None, name, dist)  # type: ignore[arg-type]
+            for name, dist in distributions.items()}
+
+
+def take_batch(study: Any, distributions: dict[str, Any], workers: int, trials: int,
+               sampler_for: Callable[[int], Any], counted: int) -> list[Any]:
+    """Up to ``workers`` trials to run now: waiting start-up slots first; when none is left,
+    new trials of the sampler ``sampler_for(counted + draws)`` for the study's free places
+    (of ``trials``; none when every place is taken). A draw that another host made at the
+    same moment (same parameters) or that took a place beyond ``trials`` is marked surplus."""
+    import optuna
+
+    batch: list[Any] = []
+    while len(batch) < workers and (t := take_slot(study, distributions)) is not None:
+        batch.append(t)
+    if batch:
+        return batch
+    free = trials - places(study.get_trials(deepcopy=False))
+    draws = 0
+    while len(batch) < min(workers, free) and draws < 4 * workers:
+        study.sampler = sampler_for(counted + draws)
+        draws += 1
+        trial = study.ask(distributions)
+        before = [t for t in study.get_trials(deepcopy=False) if t.number < trial.number]
+        if places(before) >= trials:  # another host took the last place meanwhile
+            trial.set_user_attr(SURPLUS, True)
+            study.tell(trial, state=optuna.trial.TrialState.FAIL)
+            break
+        if any(holds_place(t) and t.params == trial.params for t in before):
+            # another host drew with the same seed and history at the same moment: the
+            # same parameters again would waste the trial; draw with the next seed
+            trial.set_user_attr(SURPLUS, True)
+            study.tell(trial, state=optuna.trial.TrialState.FAIL)
+            continue
+        batch.append(trial)
+    return batch

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from musclenet.nodes.lab.calibrate.calibrator import CalibrationConfig, Calibrator, default_runner
 from musclenet.nodes.lab.calibrate.preset import PLANT_FIELDS, default_preset_path, load_preset
-from musclenet.nodes.lab.runner_choice import add_runner_argument
+from musclenet.nodes.lab.runner_choice import add_runner_argument, default_workers
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,6 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--retries", type=int, default=1,
                         help="run an experiment again this many times if its launch fails (default 1)")
     add_runner_argument(parser)
+    parser.add_argument("--workers", type=int, default=default_workers(),
+                        help="trials run at once, each experiment its own run (default: the number of "
+                             f"cores, {default_workers()} here)")
 
 
 def config_from_args(args: argparse.Namespace) -> CalibrationConfig:
@@ -45,6 +48,8 @@ def config_from_args(args: argparse.Namespace) -> CalibrationConfig:
     preset = load_preset(args.preset or default_preset_path())
     if args.trials < 1:
         raise ValueError("--trials must be >= 1")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be at least 1, got {args.workers}")
     searched = {p.name for p in preset.searched}
     for item in args.plant_set:
         key, sep, _ = item.partition("=")
@@ -59,19 +64,20 @@ def config_from_args(args: argparse.Namespace) -> CalibrationConfig:
     if clash:
         raise ValueError(f"--set {sorted(clash)}: the preset searches them")
     return CalibrationConfig(preset=preset, trials=args.trials, out=args.out, plant_set=list(args.plant_set),
-                             overrides=overrides, retries=max(0, args.retries))
+                             overrides=overrides, retries=max(0, args.retries), workers=args.workers)
 
 
 def run(args: argparse.Namespace) -> int:
     try:
         cfg = config_from_args(args)
-        cal = Calibrator(cfg, default_runner(cfg, args.launch, args.keep_recordings, args.runner))
+        cal = Calibrator(cfg, batch=default_runner(cfg, args.launch, args.keep_recordings, args.runner))
     except (ValueError, TypeError, OSError) as exc:
         print(f"musclenet calibrate: {exc}", file=sys.stderr)
         return 2
     p = cfg.preset
     print(f"musclenet calibrate: {len(p.targets)} no-reflex targets on {', '.join(p.experiments)}; "
-          f"{cfg.trials} trials, seed {p.seed}; searching {', '.join(x.name for x in p.searched)}",
+          f"{cfg.trials} trials, seed {p.seed}, {cfg.workers} at a time; "
+          f"searching {', '.join(x.name for x in p.searched)}",
           flush=True)
     from musclenet.nodes.lab.experiment.cli import _sigterm_interrupts
 

@@ -163,9 +163,9 @@ class Tuner:
     def startup_point(self, slot: int) -> dict[str, float]:
         """The parameters of random start-up trial ``slot``: what TPE's own random start-up
         would draw with the sampler seeded for that trial, as a pure function of (seed, slot)."""
-        rs = self.optuna.samplers.RandomSampler(seed=self.cfg.seed * 100_003 + slot)
-        return {name: rs.sample_independent(None, None, name, dist)  # type: ignore[arg-type]
-                for name, dist in self._distributions().items()}
+        from musclenet.nodes.lab.study import random_point
+
+        return random_point(self.cfg.seed * 100_003 + slot, self._distributions())
 
     def counted(self) -> list[Any]:
         """Finished trials that count: complete, or failed by their own run (not interrupted)."""
@@ -223,35 +223,11 @@ class Tuner:
         return {p.name: FD(p.low, p.high, log=p.log) for p in self.cfg.space.values()}
 
     def _take(self, counted: int) -> list[Any]:
-        """Up to ``workers`` trials to run now: waiting start-up slots first; when none is
-        left, new TPE trials for the study's free places (none when every place is taken)."""
-        from musclenet.nodes.lab.study import SURPLUS, holds_place, places, take_slot
+        """Up to ``workers`` trials to run now (``study.take_batch``)."""
+        from musclenet.nodes.lab.study import take_batch
 
-        dists = self._distributions()
-        batch: list[Any] = []
-        while len(batch) < self.cfg.workers and (t := take_slot(self.study, dists)) is not None:
-            batch.append(t)
-        if batch:
-            return batch
-        free = self.cfg.trials - places(self.study.get_trials(deepcopy=False))
-        draws = 0
-        while len(batch) < min(self.cfg.workers, free) and draws < 4 * self.cfg.workers:
-            self.study.sampler = self._sampler(counted + draws)
-            draws += 1
-            trial = self.study.ask(dists)
-            before = [t for t in self.study.get_trials(deepcopy=False) if t.number < trial.number]
-            if places(before) >= self.cfg.trials:  # another host took the last place meanwhile
-                trial.set_user_attr(SURPLUS, True)
-                self.study.tell(trial, state=self.optuna.trial.TrialState.FAIL)
-                break
-            if any(holds_place(t) and t.params == trial.params for t in before):
-                # another host drew with the same seed and history at the same moment: the
-                # same parameters again would waste the trial; draw with the next seed
-                trial.set_user_attr(SURPLUS, True)
-                self.study.tell(trial, state=self.optuna.trial.TrialState.FAIL)
-                continue
-            batch.append(trial)
-        return batch
+        return take_batch(self.study, self._distributions(), self.cfg.workers, self.cfg.trials,
+                          self._sampler, counted)
 
     def _run_batch(self, trials: list[Any], index: int, plain: bool) -> None:
         cfg = self.cfg
