@@ -107,8 +107,14 @@ def feedback(arr: dict[str, np.ndarray], events: dict, info: LimbInfo, t_first: 
         t_conv = float("nan")  # never settled below the threshold within the run
     else:
         t_conv = float(ts[above[-1] + 1] - t_first)
+    flexors = sum(arr["tension"][:, muscle_index(info, n)] for n in (9, 10))
+    held = (_mean_between(t, flexors, t_end - WINDOW, t_end)
+            - _mean_between(t, flexors, t_first - WINDOW, t_first))
     return {"peak_elbow_pitch": float(qs.max()), "t_conv": t_conv,
             "elbow_before": _mean_between(t, q, t_first - WINDOW, t_first),
+            # the elbow flexors' (#9 + #10) tension at the end minus before the drop (N): the
+            # bag's load they still carry; near 0 when the bag has fallen off the forearm
+            "load_held": held,
             "reflexes": reflex_counts(events, arr["limb"], info)}
 
 
