@@ -23,7 +23,7 @@ PRESET = default_preset_path()
 DEFAULTS_METRICS = {
     "protective": {"none": {"max_elbow_pitch": 0.002636, "limit_reached": True}},
     "postural": {"0": {"drift": 0.04327, "max_tension": 250.8}},
-    "feedback": {"0": {"peak_elbow_pitch": -1.248, "t_conv": 2.82}},
+    "feedback": {"0": {"peak_elbow_pitch": -1.248, "t_conv": 2.82, "load_held": 150.0}},
     "lift": {"none": {"max_tension": 87.55, "final_tension": 83.33}},
 }
 
@@ -32,8 +32,8 @@ def test_the_preset_parses_and_targets_only_no_reflex_conditions() -> None:
     preset = load_preset(PRESET)
     assert {t.key for t in preset.targets} == {
         "protective.none.max_elbow_pitch", "postural.0.drift", "postural.0.max_tension",
-        "feedback.0.peak_elbow_pitch", "feedback.0.t_conv", "lift.none.max_tension",
-        "lift.none.final_tension"}
+        "feedback.0.peak_elbow_pitch", "feedback.0.t_conv", "feedback.0.load_held",
+        "lift.none.max_tension", "lift.none.final_tension"}
     for t in preset.targets:
         cond = next(c for c in EXPERIMENTS[t.exp].conditions if c.name == t.cond)
         assert cond.reflex is None, t.key
@@ -97,6 +97,7 @@ def test_residuals_of_todays_defaults() -> None:
     assert res["postural.0.drift"].r == pytest.approx((0.04327 - 0.023) / 0.005)
     assert res["feedback.0.peak_elbow_pitch"].r == pytest.approx(10.0)  # 12.1, capped
     assert res["feedback.0.t_conv"].r == pytest.approx((2.82 - 1.81) / 0.3)
+    assert res["feedback.0.load_held"].r == 0.0  # the bag stays on: at least 40 N
     assert res["lift.none.max_tension"].r == pytest.approx((87.55 - 234) / 25)
     assert res["lift.none.final_tension"].r == pytest.approx((83.33 - 132) / 15)
     assert res["postural.0.max_tension"].r == pytest.approx(10.0)  # (250.8 - 91.7) / 10 = 15.9, capped
@@ -106,7 +107,7 @@ def test_residuals_of_todays_defaults() -> None:
     assert objective(rs) > 10  # today's plant is far from the paper
     perfect = {"protective": {"none": {"max_elbow_pitch": 0.0}},
                "postural": {"0": {"drift": 0.023, "max_tension": 90.0}},
-               "feedback": {"0": {"peak_elbow_pitch": -1.49, "t_conv": 1.81}},
+               "feedback": {"0": {"peak_elbow_pitch": -1.49, "t_conv": 1.81, "load_held": 150.0}},
                "lift": {"none": {"max_tension": 234.0, "final_tension": 132.0}}}
     assert objective(residuals(preset.targets, perfect, preset.cap)) == pytest.approx(0.0)
 
@@ -124,7 +125,8 @@ class FakeRunner:
         opts = {k: float(v) for k, _, v in (p.partition("=") for p in plant)}
         soft = math.log(opts["k_stiff"] / 20000.0)
         return {"max_elbow_pitch": 0.0, "drift": 0.023 + 0.01 * soft ** 2, "max_tension": 80.0,
-                "peak_elbow_pitch": -1.49 + 0.05 * soft, "t_conv": 1.81, "final_tension": 132.0 + 5 * soft}
+                "peak_elbow_pitch": -1.49 + 0.05 * soft, "t_conv": 1.81, "final_tension": 132.0 + 5 * soft,
+                "load_held": 150.0}
 
 
 def test_a_study_passes_the_options_writes_outputs_and_resumes(tmp_path: Path) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from musclenet.nodes.lab.experiment import metrics as exp_metrics
 from musclenet.nodes.lab.experiment.cli import limb_args
@@ -62,3 +63,17 @@ def test_table_has_no_paper_columns_for_arcs(tmp_path: Path) -> None:
     header = next(line for line in text.splitlines() if line.startswith("| condition"))
     assert "paper" not in header
     assert "| 0.001 | 160 | 240 | 250 | #9: 2 | none | #7: 2 |" in text
+
+
+def test_feedback_load_held_is_the_flexors_extra_tension_at_the_end() -> None:
+    t = np.arange(0, 4.0, 0.002)
+    tension = np.full((len(t), 3), 40.0)
+    tension[t >= 1.0, 1] += 90.0  # #9 takes the bag's load at the drop ...
+    tension[t >= 1.0, 2] += 60.0  # ... and #10
+    q = np.full((len(t), 1), -1.57)
+    arr = {"t": t, "tension": tension, "joint_angle": q, "limb": "left_arm"}
+    held = exp_metrics.feedback(arr, {"reflexes": []}, INFO, 1.0, 4.0)  # type: ignore[arg-type]
+    assert held["load_held"] == pytest.approx(150.0)
+    tension[t >= 2.5, 1:] = 40.0  # the bag slid off: back to the tensions before the drop
+    fell = exp_metrics.feedback(arr, {"reflexes": []}, INFO, 1.0, 4.0)  # type: ignore[arg-type]
+    assert fell["load_held"] == pytest.approx(0.0)
