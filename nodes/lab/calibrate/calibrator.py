@@ -260,11 +260,13 @@ class Calibrator:
         return min(done, key=lambda t: (t.value, t.number)) if done else None
 
     def rows(self) -> list[dict[str, Any]]:
+        """The counted trials (an interrupted one was run again and is left out)."""
+        from musclenet.nodes.lab.study import counts
+
         return [{"number": t.number, "state": t.state.name, "params": t.params, "objective": t.value,
                  "residuals": t.user_attrs.get("residuals", []), "metrics": t.user_attrs.get("metrics", {}),
                  "error": t.user_attrs.get("error")}
-                for t in self.study.get_trials(deepcopy=False)
-                if t.state.name not in ("RUNNING", "WAITING") and "surplus" not in t.user_attrs]
+                for t in self.study.get_trials(deepcopy=False) if counts(t)]
 
     def write_outputs(self) -> None:
         """trials.json, and (once a trial succeeded) fitted.toml and report.md."""
