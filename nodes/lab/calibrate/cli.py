@@ -2,7 +2,7 @@
 
 Example::
 
-    nice -n 5 uv run musclenet calibrate --preset deploy/calibration.toml --trials 24 --out runs/calib
+    nice -n 5 uv run musclenet calibrate --preset deploy/calibration.toml --trials 150 --workers 2 --out runs/calib
 
 Writes into ``--out``: ``study.journal`` (rerunning the same command resumes), ``trials.json``
 (every trial's values, metrics and residuals), ``fitted.toml`` (the best trial's ``[plant]``
