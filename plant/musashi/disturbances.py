@@ -54,6 +54,18 @@ def _params(req: Disturbance) -> dict[str, float | None]:
     return out
 
 
+def _relative_quat(body_quat: np.ndarray, frame_xmat: np.ndarray) -> np.ndarray:
+    """The quaternion, in a body of world orientation ``body_quat``, of a frame whose world
+    rotation matrix is ``frame_xmat``: a grip site given it lies on the hand's frame, so the
+    grasp's weld starts satisfied (no jerk at the grasp)."""
+    frame = np.zeros(4)
+    mujoco.mju_mat2Quat(frame, np.asarray(frame_xmat, dtype=np.float64).reshape(9))
+    inv, rel = np.zeros(4), np.zeros(4)
+    mujoco.mju_negQuat(inv, body_quat)
+    mujoco.mju_mulQuat(rel, inv, frame)
+    return rel
+
+
 #: the bodies parked until a disturbance request un-parks them
 PARKED_BODIES = ("drop_bag", "dumbbell")
 
@@ -109,6 +121,10 @@ class Disturbances:
         self.hand_site = {
             s: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{s}_grip") for s in ("left", "right")
         }
+        # The bar's grip sites get their orientation at each grasp; the compiler marked them as
+        # sharing the bar's (identity quat), which would make MuJoCo ignore ``site_quat``.
+        for site in self.bar_site.values():
+            m.site_sameframe[site] = int(mujoco.mjtSameFrame.mjSAMEFRAME_NONE)
 
     # ---- helpers -------------------------------------------------------------------------
     def _prefix(self, limb: str) -> str:
@@ -188,8 +204,10 @@ class Disturbances:
         mujoco.mju_quatZ2Vec(quat, span)
         self.m.body_mass[self.bar_body] = mass
         self.m.body_inertia[self.bar_body] = self.bar_inertia0 * (mass / self.bar_mass0)
-        self.m.site_pos[self.bar_site["left"]] = (0.0, 0.0, half)
-        self.m.site_pos[self.bar_site["right"]] = (0.0, 0.0, -half)
+        for side, z in (("left", half), ("right", -half)):
+            self.m.site_pos[self.bar_site[side]] = (0.0, 0.0, z)
+            self.m.site_quat[self.bar_site[side]] = _relative_quat(
+                quat, self.d.site_xmat[self.hand_site[side]])
         self.d.eq_active[self.bar_park_eq] = 0
         q = self.d.qpos[self.bar_qadr:self.bar_qadr + 7]
         q[:3] = centre

@@ -196,10 +196,12 @@
   <equality>
     <weld name="drop_bag_park" body1="drop_bag" class="parked"/>
     <weld name="dumbbell_park" body1="dumbbell" class="parked"/>
-    <connect name="left_grasp" site1="left_grip" site2="bar_grip_left" active="false"
-             solref="0.005 1"/>
-    <connect name="right_grasp" site1="right_grip" site2="bar_grip_right" active="false"
-             solref="0.005 1"/>
+    <!-- A firm power grip: each hand's grip frame welded to the bar (position and orientation);
+         the bar's grip sites are placed on the hands' frames when the bar is grasped. -->
+    <weld name="left_grasp" site1="left_grip" site2="bar_grip_left" active="false"
+          solref="0.005 1"/>
+    <weld name="right_grasp" site1="right_grip" site2="bar_grip_right" active="false"
+          solref="0.005 1"/>
     <joint name="left_fix_S_p" joint1="left_S_p" active="false" solref="0.005 1"/>
     <joint name="left_fix_S_r" joint1="left_S_r" active="false" solref="0.005 1"/>
     <joint name="left_fix_S_y" joint1="left_S_y" active="false" solref="0.005 1"/>
