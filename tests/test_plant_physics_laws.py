@@ -1,5 +1,6 @@
 """The plant's switchable physical laws (issue 17 §4), each tested as a law and in the plant:
-stick-slip wire friction, the impact's rise time, the tension-loop bandwidth, the gate's bound."""
+stick-slip wire friction, capstan friction, the impact's rise time, the tension-loop bandwidth,
+the gate's bound."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,7 +9,7 @@ import pytest
 from musclenet.nodes.plant.gate import CommandGate
 from musclenet.plant.driver import Disturbance
 from musclenet.plant.musashi.config import config_from_options, default_config
-from musclenet.plant.musashi.friction import WireStiction
+from musclenet.plant.musashi.friction import WireStiction, capstan_kinetic
 from musclenet.plant.musashi.impact import ImpactProfile
 from musclenet.plant.musashi.motor import MotorBank, MotorParams, gain_for_bandwidth
 from musclenet.plant.musashi.mujoco_driver import MujocoDriver
@@ -54,10 +55,10 @@ def test_stiction_law_does_not_chatter_on_creep() -> None:
     assert law.stuck.all() and law.breakaways == 0
 
 
-def _breakaway_force(ratio: float) -> tuple[float, int]:
+def _breakaway_force(ratio: float, **kw: object) -> tuple[float, int]:
     """Slowly rising push on the forearm (half-sine, 20 N peak over 2 s): the force at which
     E-p first moves 2 mrad, and how many wires broke away at rest before the push."""
-    drv = active(stiction_ratio=ratio)
+    drv = active(stiction_ratio=ratio, **kw)
     t = 0.0
     for _ in range(100):  # 0.2 s at rest
         t += DT
@@ -80,6 +81,30 @@ def test_plant_with_stiction_holds_a_larger_push_and_stays_put_at_rest() -> None
     # F_s = 2 F_k: the elbow holds a clearly larger push before it gives (measured 1.6x: the
     # joints' own friction and the tendons' damping do not scale with the ratio)
     assert 1.3 * kinetic_only < static < 2.5 * kinetic_only
+
+
+def test_capstan_law_friction_grows_with_the_tension_and_stiction_scales_with_it() -> None:
+    out = np.zeros(3)
+    np.testing.assert_allclose(capstan_kinetic(np.full(3, 6.0), 0.15, np.array([0.0, 100.0, 200.0]), out),
+                               [6.0, 21.0, 36.0])
+    law = WireStiction(np.array([6.0, 6.0]), ratio=2.0, v_stick=1e-3)
+    law.update(np.array([3e-3, 0.0]))  # wire 0 slides, wire 1 stays stuck
+    np.testing.assert_allclose(law.set_kinetic(np.array([21.0, 21.0])), [21.0, 42.0])
+    with pytest.raises(ValueError):
+        default_config(friction_per_tension=1.0)
+
+
+def test_plant_with_capstan_friction_sets_each_bound_from_its_tension_and_holds_more() -> None:
+    drv = active(friction_per_tension=0.15)
+    for _ in range(50):
+        drv.read(0.0, DT)
+    bounds = drv.m.tendon_frictionloss[drv.tendon_ids]
+    np.testing.assert_allclose(bounds, 6.0 + 0.15 * drv.f)  # the last step's tensions
+    assert np.ptp(bounds) > 3.0  # loaded wires hold more than slack ones
+    constant, _ = _breakaway_force(1.0)
+    capstan, _ = _breakaway_force(1.0, friction_per_tension=0.15)
+    # the bent-90 holding tensions are 15-60 N: 0.15 f adds 2-9 N to each wire's 6 N
+    assert 1.2 * constant < capstan
 
 
 def test_stiction_off_by_default_and_set_from_options() -> None:

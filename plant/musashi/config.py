@@ -51,6 +51,9 @@ class MujocoConfig:
     # stick-slip wire friction (friction.py): F_static / F_kinetic, 1 = MuJoCo's constant friction
     stiction_ratio: float = 1.0
     stiction_v: float = 5.0e-4  # m/s, path speed below which a sliding wire sticks
+    # capstan wire friction (friction.py): kinetic friction = tendon frictionloss + this fraction
+    # of the wire's tension (1 - exp(-mu theta) of its guides); 0 = constant friction
+    friction_per_tension: float = 0.0
     # impact force profile (impact.py): None = half-sine; a rise time (s) = raised-cosine rise
     # over it and raised-cosine fall over the rest of the impact's duration
     impact_rise_time: float | None = None
@@ -81,6 +84,8 @@ class MujocoConfig:
             raise ValueError("need gate_max_rate > 0 m/s")
         if not (self.stiction_ratio >= 1.0 and self.stiction_v > 0):
             raise ValueError("need stiction_ratio >= 1 and stiction_v > 0 m/s")
+        if not 0.0 <= self.friction_per_tension < 1.0:
+            raise ValueError(f"need 0 <= friction_per_tension < 1, got {self.friction_per_tension}")
         for name in ("tension_loop_hz", "impact_rise_time"):
             value = getattr(self, name)
             if value is not None and not value > 0:

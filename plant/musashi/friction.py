@@ -57,6 +57,7 @@ class WireStiction:
         self.kinetic = np.asarray(kinetic, dtype=np.float64).copy()
         if (self.kinetic < 0).any():
             raise ValueError("kinetic friction must be >= 0 N")
+        self.static_ratio = float(ratio)
         self.static = ratio * self.kinetic
         self.v_stick = float(v_stick)
         n = self.kinetic.shape[0]
@@ -72,6 +73,15 @@ class WireStiction:
         self.bound[:] = self.static
         self.breakaways = 0
 
+    def set_kinetic(self, kinetic: FloatArray) -> FloatArray:
+        """Give every wire a new kinetic friction (N; the static one follows at ``ratio`` times
+        it) and return the bound each wire has now (``self.bound``, updated in place). Used by
+        the capstan law, whose friction follows the wire's tension."""
+        np.copyto(self.kinetic, kinetic)
+        np.multiply(self.static_ratio, self.kinetic, out=self.static)
+        np.copyto(self.bound, np.where(self.stuck, self.static, self.kinetic))
+        return self.bound
+
     def update(self, v: FloatArray) -> FloatArray:
         """Advance the sticking state from the wires' path speeds ``v`` (m/s); return the
         friction bound (N) each wire has from now on (``self.bound``, updated in place)."""
@@ -86,3 +96,18 @@ class WireStiction:
             np.copyto(self.bound, np.where(self.stuck, self.static, self.kinetic))
         self._v_prev[:] = v
         return self.bound
+
+
+def capstan_kinetic(base: FloatArray, fraction: float, tension: FloatArray,
+                    out: FloatArray) -> FloatArray:
+    """The capstan law of a wire over its guides: kinetic friction ``base + fraction · f``.
+
+    A wire pulled at tension ``f`` around guides of total wrap ``θ`` with friction coefficient
+    ``μ`` loses ``f (1 − e^{−μθ})`` to them (Euler–Eytelwein), so its friction grows with the
+    tension it carries; ``fraction`` is that ``1 − e^{−μθ}`` (μ ≈ 0.1 over ~π/2: 0.15). ``base``
+    (N) is the tension-independent part (seals, bearings). Written into ``out`` (N) and returned.
+    """
+    np.multiply(tension, fraction, out=out)
+    out += base
+    return out
+

@@ -38,7 +38,7 @@ from musclenet.plant.musashi.config import (
 )
 from musclenet.plant.musashi.disturbances import Disturbances, sleep_parked
 from musclenet.plant.musashi.elastic import ElasticElement
-from musclenet.plant.musashi.friction import WireStiction
+from musclenet.plant.musashi.friction import WireStiction, capstan_kinetic
 from musclenet.plant.musashi.impact import ImpactProfile
 from musclenet.plant.musashi.kinematics import ArmKinematics
 from musclenet.plant.musashi.motor import MotorBank, MotorParams, gain_for_bandwidth
@@ -201,6 +201,9 @@ class MujocoDriver(ArmKinematics, Driver):
         self.dist = Disturbances(self.m, self.d, LIMBS, ImpactProfile(self.cfg.impact_rise_time))
         self.stiction = (None if self.cfg.stiction_ratio == 1.0 else WireStiction(
             self.m.tendon_frictionloss[self.tendon_ids], self.cfg.stiction_ratio, self.cfg.stiction_v))
+        # capstan friction (friction.py): the tension-independent part, and the bound's buffer
+        self._fric_base = self.m.tendon_frictionloss[self.tendon_ids].copy()
+        self._fric = self._fric_base.copy()
         self._tick_views()
         # The elastic law's constants as arrays (array-array ufuncs in the substep loop: cheaper
         # than a Python float operand, same numbers); dn_max is a property that takes a log.
@@ -272,6 +275,7 @@ class MujocoDriver(ArmKinematics, Driver):
         ten = d.ten_length[:n] if self._contiguous else None
         ctrl = d.ctrl
         dist, stick, tids = self.dist, self.stiction, self.tendon_ids
+        capstan = self.cfg.friction_per_tension
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
         sub, mx, expm1 = np.subtract, np.maximum, np.expm1
         for _ in range(nsteps):
@@ -289,6 +293,9 @@ class MujocoDriver(ArmKinematics, Driver):
                 np.negative(f, out=ctrl)
             else:
                 ctrl[self.actuator_ids] = -f
+            if capstan:  # the friction bounds of the next step follow this step's tensions
+                kinetic = capstan_kinetic(self._fric_base, capstan, f, self._fric)
+                m.tendon_frictionloss[tids] = kinetic if stick is None else stick.set_kinetic(kinetic)
             if dist.impacts:
                 dist.step_forces()
             step2(m, d)
