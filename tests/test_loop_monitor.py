@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 from net_helpers import PY, Proc, free_port
 
+from musclenet.nodes.plant.tick_stats import OverrunReports
 from musclenet.protocol.runtime.loop_monitor import EXIT_STUCK, LoopMonitor
 
 TESTS = Path(__file__).resolve().parent
@@ -179,3 +180,12 @@ def test_frames_report_what_the_driver_applied_not_what_the_plant_sent() -> None
                        for v in frames[-1].ref_length), frames[-1].ref_length
     finally:
         plant.stop()
+
+
+def test_an_overrun_longer_than_any_reported_is_never_rate_limited() -> None:
+    reports = OverrunReports(interval=1.0)
+    assert reports.should_report(10.0, 0.031)
+    assert not reports.should_report(10.01, 0.025)  # within the second and not the worst
+    assert reports.should_report(10.02, 0.6)  # the 0.6 s stall right after: still an event
+    assert not reports.should_report(10.7, 0.5)
+    assert reports.should_report(11.1, 0.022)  # a second after the last event

@@ -44,7 +44,12 @@ from musclenet.nodes.plant.collect import Collection
 from musclenet.nodes.plant.controllers import ControllerRegistry
 from musclenet.nodes.plant.disturbance_queue import DisturbanceQueue
 from musclenet.nodes.plant.gate import CommandGate
-from musclenet.nodes.plant.tick_stats import TickStats, TickTimes, write_latency_log
+from musclenet.nodes.plant.tick_stats import (
+    OverrunReports,
+    TickStats,
+    TickTimes,
+    write_latency_log,
+)
 from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription
 from musclenet.protocol import keys
 from musclenet.protocol.codec import encode
@@ -130,7 +135,7 @@ class Plant(Collection):
         self._limb_index: dict[str, int] = {}
         self.loop_wall_s = 0.0
         self.loop_cpu_s = 0.0
-        self._last_overrun_report = -1e9
+        self._overrun_reports = OverrunReports()
         self.monitor: LoopMonitor | None = None
         #: BodyPoses every this many ticks (0: never; also 0 once the driver has none to give)
         self._poses_every = max(1, round(self.desc.control_hz / config.poses_hz)) \
@@ -400,12 +405,11 @@ class Plant(Collection):
         self.rt.event(kind, text, level, seq=self.stats.ticks, t=self.stats.ticks * self.dt, data=data)
 
     def _overrun(self, seq: int, t: float, period: float) -> None:
-        """A realtime tick far longer than its period: counted; an event at most once a second."""
+        """A realtime tick far longer than its period: counted; an event when ``OverrunReports``
+        says so (once a second, or the longest yet)."""
         self.stats.tick_overruns += 1
         self.rt.counters["tick_overruns"] += 1
-        now = time.monotonic()
-        if now - self._last_overrun_report >= 1.0:
-            self._last_overrun_report = now
+        if self._overrun_reports.should_report(time.monotonic(), period):
             self.rt.event("tick_overrun", f"tick {seq} took {period * 1e3:.1f} ms (period "
                           f"{self.dt * 1e3:g} ms; {self.stats.tick_overruns} overruns so far)", "warn",
                           seq=seq, t=t, data={"duration_s": round(period, 6),

@@ -37,6 +37,27 @@ class TickTimes:
         return np.concatenate((col[start:], col[:start]))
 
 
+class OverrunReports:
+    """Which overrun ticks become events: at most one per ``interval`` s, except that a tick
+    longer than every one reported so far is always reported, so a long stall right after a
+    short overrun's event is not hidden by the rate limit (seen: a 0.6 s stall unreported two
+    ticks after a 31 ms overrun's event)."""
+
+    def __init__(self, interval: float = 1.0) -> None:
+        self.interval = interval
+        self._last = -float("inf")
+        self.worst = 0.0  # s: the longest tick an event has named
+
+    def should_report(self, now: float, duration: float) -> bool:
+        """Whether an overrun of ``duration`` s at monotonic time ``now`` is an event; if so it
+        is counted as reported."""
+        if now - self._last < self.interval and duration <= self.worst:
+            return False
+        self._last = now
+        self.worst = max(self.worst, duration)
+        return True
+
+
 @dataclass
 class TickStats:
     ticks: int = 0
