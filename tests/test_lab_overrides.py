@@ -29,3 +29,18 @@ def test_fix_takes_numbers_and_switches_with_the_same_errors() -> None:
         _fixed(["c_prime"])
     with pytest.raises(ValueError, match=r"^--fix c_prime: 'x' is not a number$"):
         _fixed(["c_prime=x"])
+
+
+@pytest.mark.parametrize(("items", "says"), [
+    (["impacts=nan"], "--set impacts: 'nan' is not a finite number"),
+    (["mass=-inf"], "--set mass: '-inf' is not a finite number"),
+    (["=3"], "--set expects key=value, got '=3'"),
+])
+def test_non_finite_values_and_nameless_items_are_refused(items: list[str], says: str) -> None:
+    """``float`` takes "nan" and "inf": a NaN experiment parameter or reflex field would only
+    show up later, as a failed run or a NaN metric."""
+    with pytest.raises(ValueError) as exc:
+        parse_sets(items)
+    assert str(exc.value) == says
+    with pytest.raises(ValueError, match=r"^--fix c_prime: 'inf' is not a finite number$"):
+        _fixed(["c_prime=inf"])

@@ -3,14 +3,17 @@
 """
 from __future__ import annotations
 
+import math
+
 
 def split_assignment(item: str, flag: str, form: str = "key=value") -> tuple[str, str]:
     """``"a = 1"`` -> ``("a", " 1")``: the name stripped, the value as written.
 
-    Raises ``ValueError("{flag} expects {form}, got {item!r}")`` for an item without ``=``.
+    Raises ``ValueError("{flag} expects {form}, got {item!r}")`` for an item without ``=`` or
+    without a name before it.
     """
     name, sep, value = item.partition("=")
-    if not sep:
+    if not sep or not name.strip():
         raise ValueError(f"{flag} expects {form}, got {item!r}")
     return name.strip(), value
 
@@ -19,7 +22,7 @@ def parse_sets(items: list[str], flag: str = "--set") -> dict[str, float]:
     """Numeric overrides: ``["impacts=3", "mass=5"]`` -> ``{"impacts": 3.0, "mass": 5.0}``.
 
     Raises ``ValueError`` naming ``flag`` and the key for an item without ``=`` or a value that
-    is not a number.
+    is not a finite number.
     """
     out: dict[str, float] = {}
     for item in items:
@@ -29,8 +32,16 @@ def parse_sets(items: list[str], flag: str = "--set") -> dict[str, float]:
 
 
 def number(value: str, flag: str, key: str) -> float:
-    """``float(value)``, or ``ValueError("{flag} {key}: {value!r} is not a number")``."""
+    """``float(value)``, or ``ValueError("{flag} {key}: {value!r} is not a number")``.
+
+    ``nan`` and ``inf``, which ``float`` takes, are refused too: no experiment parameter or
+    reflex field has a meaning for them, and a NaN would only surface later as a run that
+    fails (or, worse, a metric that is NaN) far from the flag that caused it.
+    """
     try:
-        return float(value)
+        x = float(value)
     except ValueError:
         raise ValueError(f"{flag} {key}: {value!r} is not a number") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{flag} {key}: {value!r} is not a finite number")
+    return x
