@@ -196,6 +196,44 @@ def test_a_failed_attempt_is_retried_and_its_log_kept(tmp_path: Path) -> None:
     assert (ok.spec.run_dir / "launch.log").read_text() == "attempt 2"
 
 
+class _Blocking:
+    """A run under way until it is stopped (``execute`` hands it to ``started``)."""
+
+    def __init__(self) -> None:
+        self.stopped = threading.Event()
+
+    def stop(self, _reason: str) -> None:
+        self.stopped.set()
+
+
+def test_a_run_stopped_by_ctrl_c_is_not_tried_again(tmp_path: Path) -> None:
+    """Ctrl-C stops the runs under way; with ``--retries`` they must not start again (each
+    new attempt would launch a network or a worker process only to be stopped at once)."""
+    quick, slow = exp_runs.plan(["protective"], {"reflex"}, {}, [0, 1], "right_arm", tmp_path, single=False)
+    base = LaunchConfig.from_file(default_deploy_dir() / "local.toml")
+    attempts: dict[int, int] = {}
+
+    def runner(spec: exp_runs.RunSpec, _base: Any, _phys: Any, _port: int,
+               started: Any) -> dict[str, LimbOutcome]:
+        attempts[spec.seed] = attempts.get(spec.seed, 0) + 1
+        if spec is quick:
+            time.sleep(0.2)  # the slow run is under way when this one reports
+            return _fake_outcome(spec)
+        run = _Blocking()
+        started(run)
+        if not run.stopped.wait(30.0):
+            raise AssertionError("never stopped")
+        raise RuntimeError("stopped (interrupted)")
+
+    def report(_i: int, _n: int, _d: exp_runs.Done) -> None:
+        raise KeyboardInterrupt  # as Ctrl-C in the batch's wait loop
+
+    with pytest.raises(KeyboardInterrupt):
+        exp_runs.execute([quick, slow], base, [], workers=2, runner=runner, progress_bar=False, retries=3,
+                         report=report)
+    assert attempts == {0: 1, 1: 1}
+
+
 def test_resume_reuses_only_an_outcome_of_the_same_spec(tmp_path: Path) -> None:
     base = LaunchConfig.from_file(default_deploy_dir() / "local.toml")
     calls: list[int] = []

@@ -305,6 +305,8 @@ def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], worke
                 except Exception as exc:  # one run's failure (launch, trace, metrics) must not end the others
                     errors.append(exc.text if isinstance(exc, RunError) else f"{type(exc).__name__}: {exc}")
                     _keep_log(spec.run_dir, attempt + 1)
+                if interrupted.is_set():  # stopped by Ctrl-C: another attempt would only be stopped too
+                    break
             return Done(spec, {}, errors[-1], time.monotonic() - t0, errors)
         finally:
             with lock:
@@ -349,6 +351,7 @@ def _keep_log(run_dir: Path, attempt: int) -> None:
 
 
 def _bar(total: int, wanted: bool | None) -> Any:
+    """``progress_bar`` for ``execute``, whose parameter of that name hides the function."""
     return progress_bar(total, wanted)
 
 
