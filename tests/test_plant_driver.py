@@ -102,6 +102,22 @@ def test_lifecycle_errors() -> None:
     assert cfg.initial_posture["left_arm"][3] == -0.04
 
 
+@pytest.mark.parametrize(("options", "says"), [
+    ({"tension_noise": "nan"}, "need a finite tension_noise"),
+    ({"settle_seconds": "inf"}, "need a finite settle_seconds"),
+    ({"angle_noise": "-0.01"}, "need angle_noise >= 0"),
+    ({"tendon_damping": "-1"}, "need tendon_damping >= 0"),
+    ({"posture_left_arm": "0,0,0,nan,0"}, "must be finite angles"),
+])
+def test_options_that_are_not_finite_or_have_the_wrong_sign_are_refused(options: dict[str, str],
+                                                                         says: str) -> None:
+    """``float`` takes "nan" and "inf": refused when the options are read, not as NaN frames
+    or an overflow once the plant runs."""
+    with pytest.raises(ValueError, match=says):
+        config_from_options(options)
+    config_from_options({"tendon_damping": "none", "angle_noise": "0"})  # None: the MJCF's; 0 is fine
+
+
 def test_motor_wire_speed_is_limited() -> None:
     drv = active(tension_noise=0.0)
     refs = drv.references("left_arm")

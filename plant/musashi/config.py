@@ -3,6 +3,7 @@ options become one. Every value's reason: plant/README.md.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -16,6 +17,9 @@ XML_PATH = Path(__file__).with_name("musashi_arms.xml")
 LIMBS: dict[str, str] = {"left_arm": "left", "right_arm": "right"}  # limb name -> MJCF prefix
 DOFS = muscle_table.DOF_SUFFIXES
 BENT_90: tuple[float, ...] = (0.0, 0.0, 0.0, -1.57, 0.0)
+#: options that are a noise's spread, a tension, a duration, a friction or a damping: never < 0
+NON_NEGATIVE = ("tension_noise", "length_noise", "angle_noise", "pretension", "min_tension",
+                "settle_seconds", "tendon_frictionloss", "tendon_damping")
 
 
 @dataclass(frozen=True)
@@ -71,6 +75,7 @@ class MujocoConfig:
     xml_path: str = str(XML_PATH)
 
     def __post_init__(self) -> None:
+        _check_finite_and_signs(self)
         steps_per_tick(self.control_hz, self.physics_hz)  # a whole number of steps per tick
         if not 0 < self.motor_hz <= self.physics_hz:
             raise ValueError("need 0 < motor_hz <= physics_hz")
@@ -88,6 +93,21 @@ class MujocoConfig:
         for limb, q in self.initial_posture.items():
             if limb not in LIMBS or len(q) != len(DOFS):
                 raise ValueError(f"initial_posture[{limb!r}] must be 5 angles of a known limb")
+
+
+def _check_finite_and_signs(cfg: MujocoConfig) -> None:
+    """Refuse a non-finite number anywhere (``float`` takes "nan" and "inf": a NaN noise
+    would only show up as non-finite sensor frames, an infinite settle time as an overflow)
+    and a negative one among ``NON_NEGATIVE``."""
+    for name in MujocoConfig.__dataclass_fields__:
+        value = getattr(cfg, name)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"need a finite {name}, got {value}")
+        if name in NON_NEGATIVE and value is not None and value < 0:
+            raise ValueError(f"need {name} >= 0, got {value}")
+    for limb, q in cfg.initial_posture.items():
+        if not all(math.isfinite(x) for x in q):
+            raise ValueError(f"initial_posture[{limb!r}] must be finite angles, got {q}")
 
 
 def default_config(**overrides: object) -> MujocoConfig:
