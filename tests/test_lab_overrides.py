@@ -44,3 +44,16 @@ def test_non_finite_values_and_nameless_items_are_refused(items: list[str], says
     assert str(exc.value) == says
     with pytest.raises(ValueError, match=r"^--fix c_prime: 'inf' is not a finite number$"):
         _fixed(["c_prime=inf"])
+
+
+def test_each_experiment_takes_the_overrides_it_knows() -> None:
+    """One ``--set`` list serves every experiment of a command (``all``, tune's objective and
+    constraints): each takes its own keys and the common ones, and ignores the others'."""
+    from musclenet.nodes.lab.experiment.defs import EXPERIMENTS
+    from musclenet.nodes.lab.experiment.overrides import experiment_params
+
+    lift, postural = EXPERIMENTS["lift"], EXPERIMENTS["postural"]
+    sets = {"mass": 5.0, "impacts": 2.0, "control_hz": 250.0}
+    assert experiment_params(lift, sets) == {**lift.params({}), "mass": 5.0, "control_hz": 250.0}
+    assert experiment_params(postural, sets)["impacts"] == 2.0
+    assert "mass" not in experiment_params(postural, sets)

@@ -1,9 +1,12 @@
 """``NAME=VALUE`` command-line items, as ``musclenet experiment --set`` and ``musclenet tune``
-(``--set``, ``--fix``) take them: one parser, one wording of its errors.
+(``--set``, ``--fix``) take them: one parser, one wording of its errors; and which of a
+command's ``--set`` overrides one experiment takes (``experiment_params``).
 """
 from __future__ import annotations
 
 import math
+
+from musclenet.nodes.lab.experiment.defs import COMMON_DEFAULTS, Experiment
 
 
 def split_assignment(item: str, flag: str, form: str = "key=value") -> tuple[str, str]:
@@ -45,3 +48,11 @@ def number(value: str, flag: str, key: str) -> float:
     if not math.isfinite(x):
         raise ValueError(f"{flag} {key}: {value!r} is not a finite number")
     return x
+
+
+def experiment_params(exp: Experiment, overrides: dict[str, float]) -> dict[str, float]:
+    """``exp``'s parameters with those of ``overrides`` it knows (its own and the common ones):
+    one ``--set`` serves every experiment a command runs (``all``, a tuning objective and its
+    constraints)."""
+    known = {k: v for k, v in overrides.items() if k in exp.defaults or k in COMMON_DEFAULTS}
+    return exp.params(known)

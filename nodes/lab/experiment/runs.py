@@ -27,12 +27,12 @@ from typing import Any
 
 from musclenet.nodes.lab.experiment.cli import RUNNERS, LimbOutcome, Stoppable, run_limbs, shared_run
 from musclenet.nodes.lab.experiment.defs import (
-    COMMON_DEFAULTS,
     EXPERIMENTS,
     PAPER_LIMB,
     Condition,
     Experiment,
 )
+from musclenet.nodes.lab.experiment.overrides import experiment_params
 from musclenet.nodes.lab.experiment.workers import RunError, WorkerProcesses
 from musclenet.nodes.launch.config import LaunchConfig
 from musclenet.protocol.runtime.children import free_port
@@ -66,12 +66,6 @@ def parse_limbs(limb: str | None, name: str) -> tuple[str, ...]:
     if limb == "both":
         return LIMBS
     return (limb or PAPER_LIMB[name],)
-
-
-def experiment_params(exp: Experiment, overrides: dict[str, float]) -> dict[str, float]:
-    """The experiment's parameters with the ``--set`` overrides it knows (``all`` shares them)."""
-    known = {k: v for k, v in overrides.items() if k in exp.defaults or k in COMMON_DEFAULTS}
-    return exp.params(known)
 
 
 @dataclass(frozen=True)

@@ -11,12 +11,12 @@ from pathlib import Path
 from typing import Any
 
 from musclenet.nodes.lab.experiment.defs import (
-    COMMON_DEFAULTS,
     EXPERIMENTS,
     PAPER_LIMB,
     Condition,
     Experiment,
 )
+from musclenet.nodes.lab.experiment.overrides import experiment_params
 from musclenet.nodes.lab.tune.space import Constraint, Param, Target, flatten
 from musclenet.protocol.errors import ProtocolError
 from musclenet.protocol.messages import ReflexParams
@@ -100,11 +100,6 @@ def default_runner(cfg: TuneConfig, plant_set: list[str], launch: Path | None,
         return out
 
     return run
-
-
-def experiment_params(cfg: TuneConfig, exp: Experiment) -> dict[str, float]:
-    known = {k: v for k, v in cfg.overrides.items() if k in exp.defaults or k in COMMON_DEFAULTS}
-    return exp.params(known)
 
 
 class Tuner:
@@ -271,7 +266,7 @@ class Tuner:
             for exp_name in cfg.experiments:
                 exp = EXPERIMENTS[exp_name]
                 jobs.append(Job(exp, Condition(name, f"tune {name}", dict(values)),
-                                experiment_params(cfg, exp)))
+                                experiment_params(exp, cfg.overrides)))
                 owner.append(trial)
         results = self.batch(jobs) if jobs else []
         per_trial: dict[int, dict[str, dict[str, Any]]] = {}
@@ -325,7 +320,7 @@ class Tuner:
         assert self.runner is not None
         for attempt in range(self.cfg.retries + 1):
             try:
-                return self.runner(exp, cond, experiment_params(self.cfg, exp))
+                return self.runner(exp, cond, experiment_params(exp, self.cfg.overrides))
             except RuntimeError as exc:
                 if attempt == self.cfg.retries:
                     raise
