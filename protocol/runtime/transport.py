@@ -42,7 +42,7 @@ class Transport(Protocol):
     #: whether a stopping node should wait for its goodbye to travel before its token goes
     needs_goodbye_pause: bool
 
-    def publisher(self, key_expr: str, realtime: bool, drop: bool, local_only: bool = False) -> Publisher: ...
+    def publisher(self, key_expr: str, realtime: bool, drop: bool) -> Publisher: ...
     def inbox(self, key_exprs: tuple[str, ...], wakes: ChannelInbox | None) -> Inbox: ...
     def channel_inbox(self, key_expr: str, wake_key: str | None) -> ChannelInbox: ...
     def liveliness_inbox(self, key_expr: str, history: bool) -> Inbox: ...
@@ -72,15 +72,13 @@ class ZenohTransport:
     def __init__(self, session: zenoh.Session) -> None:
         self.session = session
 
-    def publisher(self, key_expr: str, realtime: bool, drop: bool, local_only: bool = False) -> Publisher:
+    def publisher(self, key_expr: str, realtime: bool, drop: bool) -> Publisher:
         """``realtime``: REAL_TIME priority, sent at once (express). Congestion: BLOCK, or with
-        ``drop`` DROP. ``local_only``: never to this session's own subscribers."""
+        ``drop`` DROP."""
         congestion = zenoh.CongestionControl.DROP if drop else zenoh.CongestionControl.BLOCK
         kw: dict = {"encoding": MSGPACK, "congestion_control": congestion}
         if realtime:
             kw.update(priority=zenoh.Priority.REAL_TIME, express=True)
-        if local_only:
-            kw["allowed_destination"] = zenoh.Locality.REMOTE
         return self.session.declare_publisher(key_expr, **kw)
 
     def inbox(self, key_exprs: tuple[str, ...], wakes: ChannelInbox | None) -> Inbox:
