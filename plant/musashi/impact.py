@@ -1,6 +1,7 @@
 """The force profile of a forearm impact: the fraction of its peak force at each time.
 
-Two profiles, both zero at the start and at the end of the impact (``duration`` s):
+Two profiles, both zero at the start and (but see the last case below) at the end of the
+impact (``duration`` s):
 
 * **half-sine** (``rise_time=None``, the default): ``sin(π t / D)``. Its rise time (to the
   peak) is fixed at ``D/2``; its steepest slope, at the start, is ``π F / D``. The classic
@@ -12,11 +13,15 @@ Two profiles, both zero at the start and at the end of the impact (``duration`` 
       s(t) = (1 + cos(π (t − t_r) / (D − t_r))) / 2   for t_r < t ≤ D
 
   A hand strike: the contact force builds up over a few ms as the hand's soft tissue
-  compresses and decays more slowly as the arm recoils. Its steepest slope, at mid-rise, is
-  ``π F / (2 t_r)`` (equal to the half-sine's when ``t_r = D/2``), so the rise time alone sets
-  how fast the force, and so the wires' tension, changes per sample; the impulse is ``F D / 2``
-  whatever ``t_r`` is (the half-sine's is ``2 F D / π``), so varying the rise time does not
-  change how hard the arm is hit overall.
+  compresses and decays more slowly as the arm recoils. The rise's steepest slope, at
+  mid-rise, is ``π F / (2 t_r)`` (equal to the half-sine's when ``t_r = D/2``), the fall's
+  ``π F / (2 (D − t_r))``; for ``t_r ≤ D/2`` (the slow-decay strike) the rise is the steeper,
+  so the rise time alone sets how fast the force, and so the wires' tension, changes per
+  sample. The impulse is ``F D / 2`` whatever ``t_r`` is (the half-sine's is ``2 F D / π``),
+  so varying the rise time does not change how hard the arm is hit overall.
+
+  A rise time of ``D`` or more is cut to ``D``: the force then rises over the whole impact
+  and ends at its peak, dropping to zero at once (no fall; impulse ``F D / 2`` still).
 """
 from __future__ import annotations
 
