@@ -28,3 +28,5 @@ def test_the_command_line_compares_files(tmp_path) -> None:
     assert fingerprint.main(["compare", str(tmp_path / "a.npz"), str(tmp_path / "b.npz")]) == 0
     assert fingerprint.main(["compare", str(tmp_path / "a.npz"), str(tmp_path / "c.npz")]) == 1
     assert fingerprint.main(["bogus"]) == 2
+    assert fingerprint.main(["run", str(tmp_path / "d.npz"), "tension_noise"]) == 2  # not key=value
+    assert not (tmp_path / "d.npz").exists()

@@ -83,7 +83,7 @@ def compare(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> tuple[bool, l
 
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
-    if len(args) >= 2 and args[0] == "run":
+    if len(args) >= 2 and args[0] == "run" and all("=" in a for a in args[2:]):
         np.savez(args[1], **record(dict(a.split("=", 1) for a in args[2:])))
         print(f"fingerprint: {TICKS} ticks -> {args[1]}")
         return 0
