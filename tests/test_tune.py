@@ -146,6 +146,8 @@ def test_command_line_config() -> None:
     assert "golgi_threshold" in cfg.space and cfg.experiments == ["feedback"]
     with pytest.raises(ValueError, match="belong to none"):
         tune.config_from_args(parser.parse_args(["--objective", "feedback.t_conv", "--set", "impacts=2"]))
+    with pytest.raises(ValueError, match="--retries >= 0"):  # refused, as sweep and experiment do
+        tune.config_from_args(parser.parse_args(["--objective", "feedback.t_conv", "--retries", "-1"]))
 
 
 def test_one_real_trial_and_resume(tmp_path: Path) -> None:

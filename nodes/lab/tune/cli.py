@@ -110,12 +110,12 @@ def config_from_args(args: argparse.Namespace) -> TuneConfig:
     if not space:
         raise ValueError("nothing to search: the space is empty")
     ReflexParams(limb="x", **fixed)  # type: ignore[arg-type]  # refuse bad fixed values now
-    if args.trials < 1 or args.startup < 0:
-        raise ValueError("--trials must be >= 1 and --startup >= 0")
+    if args.trials < 1 or args.startup < 0 or args.retries < 0:
+        raise ValueError("--trials must be >= 1, --startup >= 0 and --retries >= 0")
     cfg = TuneConfig(objective=objective, direction="maximize" if args.maximize else "minimize",
                      constraints=constraints, space=space, fixed=fixed, trials=args.trials, seed=args.seed,
                      startup=args.startup, out=args.out, overrides=parse_sets(args.set), limb=args.limb,
-                     keep_recordings=args.keep_recordings, retries=max(0, args.retries),
+                     keep_recordings=args.keep_recordings, retries=args.retries,
                      workers=args.workers, storage=args.storage)
     if cfg.workers < 1:
         raise ValueError(f"--workers must be at least 1, got {cfg.workers}")
