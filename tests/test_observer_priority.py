@@ -80,3 +80,23 @@ def test_a_stopping_observer_gets_normal_priority_back(who: str) -> None:
         child.kill()
         child.wait()
     assert let_finish(child.pid) == 0  # a process that is gone is skipped
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="no SCHED_IDLE on this platform")
+def test_a_change_the_kernel_refuses_is_not_counted(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without the privilege a niceness cannot be lowered: such a thread is skipped, not counted
+    as changed (a second ``let_finish`` would otherwise report it again, every time)."""
+    from musclenet.protocol.runtime import priority
+
+    def refuse(*_: object) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(priority.os, "listdir", lambda _path: ["101", "102"])
+    monkeypatch.setattr(priority.os, "sched_getscheduler",
+                        lambda tid: os.SCHED_IDLE if tid == 101 else os.SCHED_OTHER)
+    monkeypatch.setattr(priority.os, "sched_setscheduler", lambda *_: None)
+    monkeypatch.setattr(priority.os, "getpriority", lambda *_: 10)
+    monkeypatch.setattr(priority.os, "setpriority", refuse)
+    assert priority._renice_threads(4242, 0) == 1  # 101's class changed; neither niceness could be
+    monkeypatch.setattr(priority.os, "sched_setscheduler", refuse)
+    assert priority._renice_threads(4242, 0) == 0

@@ -64,16 +64,17 @@ def _renice_threads(pid: int, niceness: int) -> int:
     except OSError:
         return 0
     changed = 0
-    for tid in tids:
+    for tid in tids:  # each change on its own: a refused one (no privilege) is not counted
+        done = False
         with contextlib.suppress(OSError):
-            idle = os.sched_getscheduler(tid) == os.SCHED_IDLE
-            if idle:
+            if os.sched_getscheduler(tid) == os.SCHED_IDLE:
                 os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-            niced = os.getpriority(os.PRIO_PROCESS, tid) > niceness
-            if niced:
-                with contextlib.suppress(OSError):
-                    os.setpriority(os.PRIO_PROCESS, tid, niceness)
-            changed += idle or niced
+                done = True
+        with contextlib.suppress(OSError):
+            if os.getpriority(os.PRIO_PROCESS, tid) > niceness:
+                os.setpriority(os.PRIO_PROCESS, tid, niceness)
+                done = True
+        changed += done
     return changed
 
 
