@@ -51,6 +51,28 @@ class Stoppable(Protocol):
 
     def stop(self, reason: str) -> None: ...
 
+
+class _Stops:
+    """What ``run_limbs`` hands its ``started``: the run's ``Stoppable``, remembering whether
+    (and why) it was stopped. A stopped launch or composition still ends with exit code 0 (a
+    clean stop), and its trace ends where it was stopped: measured, it would be a short run's
+    metrics, saved as the run's outcome and reused by ``--resume``."""
+
+    def __init__(self, started: Callable[[Stoppable], None] | None) -> None:
+        self._started = started
+        self._run: Stoppable | None = None
+        self.reason = ""
+
+    def hand(self, run: Stoppable) -> None:
+        self._run = run
+        if self._started is not None:
+            self._started(self)
+
+    def stop(self, reason: str) -> None:
+        self.reason = self.reason or reason
+        if self._run is not None:
+            self._run.stop(reason)
+
 #: s a run's processes get to stop once the scenario has ended (at least; the launch file's
 #: grace period if longer). The launch file's 5 s is too short on a loaded machine: with a
 #: load average of ~20 on 2 cores the recorder, closing a 25 s recording, missed it in 4 of
@@ -144,17 +166,19 @@ def run_limbs(exp: Experiment, cond: Condition, params: dict[str, float], limbs:
     built = exp.build(params, limbs[0])
     (run_dir / "scenario.json").write_text(json.dumps(built["scenario"], indent=1))
     config = condition_config(base, exp, cond, params, built, run_dir, seed, physical)
+    stops = _Stops(started)
     with (run_dir / "launch.log").open("w") as log:
         if runner == "composed":
             from musclenet.nodes.launch.compose import run_composed
 
-            result: Any = run_composed(config, log, started)
+            result: Any = run_composed(config, log, stops.hand)
         else:
             supervisor = Supervisor(config, port=port, out=log, handle_signals=False,
                                     grace_period=max(config.grace_period, STOP_GRACE_S))
-            if started is not None:
-                started(supervisor)
+            stops.hand(supervisor)
             result = supervisor.run()
+    if stops.reason:
+        raise RuntimeError(f"{exp.name}/{cond.name}: stopped ({stops.reason}) before its end; not measured")
     if result.exit_code != 0:
         raise RuntimeError(f"{exp.name}/{cond.name}: the launch failed ({result.reason}); "
                            f"see {run_dir / 'launch.log'}")
