@@ -60,18 +60,18 @@ class _Stops:
 
     def __init__(self, started: Callable[[Stoppable], None] | None) -> None:
         self._started = started
-        self._run: Stoppable | None = None
+        self.run: Stoppable | None = None
         self.reason = ""
 
     def hand(self, run: Stoppable) -> None:
-        self._run = run
+        self.run = run
         if self._started is not None:
             self._started(self)
 
     def stop(self, reason: str) -> None:
         self.reason = self.reason or reason
-        if self._run is not None:
-            self._run.stop(reason)
+        if self.run is not None:
+            self.run.stop(reason)
 
 #: s a run's processes get to stop once the scenario has ended (at least; the launch file's
 #: grace period if longer). The launch file's 5 s is too short on a loaded machine: with a
@@ -172,6 +172,11 @@ def run_limbs(exp: Experiment, cond: Condition, params: dict[str, float], limbs:
             from musclenet.nodes.launch.compose import run_composed
 
             result: Any = run_composed(config, log, stops.hand)
+            # in the main thread (musclenet calibrate) the composition takes SIGINT/SIGTERM to
+            # stop its nodes, a clean stop with exit code 0: to the caller it is the Ctrl-C it was
+            signalled = getattr(stops.run, "reason", "")
+            if signalled and not stops.reason and result.exit_code == 0:
+                raise KeyboardInterrupt(signalled)
         else:
             supervisor = Supervisor(config, port=port, out=log, handle_signals=False,
                                     grace_period=max(config.grace_period, STOP_GRACE_S))
