@@ -67,6 +67,22 @@ def test_outputs_and_best_toml_loads_in_the_limb(tmp_path: Path) -> None:
     assert "postural.max_tension<=140" in report and f"**{best['number']}**" in report
 
 
+def test_best_toml_names_the_arm_that_was_tuned(tmp_path: Path) -> None:
+    """Without ``--limb`` a trial runs on the objective's experiment's arm (the lift's is the
+    right one): the usage line of best.toml names that arm, not always the left."""
+    from types import SimpleNamespace
+
+    from musclenet.nodes.lab.tune.report import write_best_toml
+
+    best = SimpleNamespace(number=3, value=0.5)
+    for objective, tuned, arm in (("lift", None, "right_arm"), ("postural", None, "left_arm"),
+                                  ("lift", "left_arm", "left_arm")):
+        cfg = TuneConfig(objective=Target(objective, "drift"), limb=tuned, out=tmp_path)
+        write_best_toml(tmp_path / "best.toml", cfg, best, {"c_prime": 15.0}, True, 4)
+        text = (tmp_path / "best.toml").read_text()
+        assert f"# use: musclenet limb --limb {arm} --params best.toml" in text
+
+
 def test_resume_runs_only_the_remaining_trials_and_matches_an_uninterrupted_study(tmp_path: Path) -> None:
     first, second = FakeRunner(), FakeRunner()
     Tuner(config(tmp_path / "a", 3), first, log=quiet).run()

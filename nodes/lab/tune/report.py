@@ -23,8 +23,11 @@ def _toml_value(v: float | bool) -> str:
 
 def write_best_toml(path: Path, cfg: TuneConfig, best: Any, values: dict[str, float | bool], feasible: bool,
                     n_trials: int) -> None:
-    """A ``[reflex]`` table the limb loads: ``musclenet limb --limb L --params best.toml``."""
-    limb = cfg.limb or "left_arm"
+    """A ``[reflex]`` table the limb loads: ``musclenet limb --limb L --params best.toml`` (L: the
+    arm tuned, ``--limb`` or the objective's experiment's)."""
+    from musclenet.nodes.lab.experiment.defs import PAPER_LIMB
+
+    limb = cfg.limb or PAPER_LIMB[cfg.objective.exp]
     lines = [f"# musclenet tune: best of {n_trials} trial(s): trial {best.number}, "
              f"{cfg.objective} = {best.value:.6g} ({cfg.direction})",
              "# constraints: " + (", ".join(str(c) for c in cfg.constraints) or "none")
