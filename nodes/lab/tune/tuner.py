@@ -351,13 +351,15 @@ class Tuner:
         return f"best {self.cfg.objective}={best.value:.5g} (trial {best.number}){tag}"
 
     def rows(self) -> list[dict[str, Any]]:
+        from musclenet.nodes.lab.study import SURPLUS
+
         return [{"number": t.number, "state": t.state.name, "params": t.params, "value": t.value,
                  "feasible": self.feasible(t) if t.state.name == "COMPLETE" else None,
                  "constraints": t.user_attrs.get("constraints", []),
                  "metrics": t.user_attrs.get("metrics", {}),
                  "error": t.user_attrs.get("error")}
                 for t in self.study.get_trials(deepcopy=False)
-                if t.state.name not in ("RUNNING", "WAITING") and "surplus" not in t.user_attrs]
+                if t.state.name not in ("RUNNING", "WAITING") and SURPLUS not in t.user_attrs]
 
     def write_outputs(self, plots: bool = True) -> None:
         """trials.json, best.toml, report.md, and (``plots``) sweep.png and tradeoffs.png."""
