@@ -27,12 +27,12 @@ from typing import Any
 
 from musclenet.nodes.lab.experiment.cli import RUNNERS, LimbOutcome, Stoppable, run_limbs, shared_run
 from musclenet.nodes.lab.experiment.defs import (
-    COMMON_DEFAULTS,
     EXPERIMENTS,
     PAPER_LIMB,
     Condition,
     Experiment,
 )
+from musclenet.nodes.lab.experiment.overrides import experiment_params
 from musclenet.nodes.lab.experiment.workers import RunError, WorkerProcesses
 from musclenet.nodes.launch.config import LaunchConfig
 from musclenet.protocol.runtime.children import free_port
@@ -66,12 +66,6 @@ def parse_limbs(limb: str | None, name: str) -> tuple[str, ...]:
     if limb == "both":
         return LIMBS
     return (limb or PAPER_LIMB[name],)
-
-
-def experiment_params(exp: Experiment, overrides: dict[str, float]) -> dict[str, float]:
-    """The experiment's parameters with the ``--set`` overrides it knows (``all`` shares them)."""
-    known = {k: v for k, v in overrides.items() if k in exp.defaults or k in COMMON_DEFAULTS}
-    return exp.params(known)
 
 
 @dataclass(frozen=True)
@@ -305,6 +299,8 @@ def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], worke
                 except Exception as exc:  # one run's failure (launch, trace, metrics) must not end the others
                     errors.append(exc.text if isinstance(exc, RunError) else f"{type(exc).__name__}: {exc}")
                     _keep_log(spec.run_dir, attempt + 1)
+                if interrupted.is_set():  # stopped by Ctrl-C: another attempt would only be stopped too
+                    break
             return Done(spec, {}, errors[-1], time.monotonic() - t0, errors)
         finally:
             with lock:
@@ -349,6 +345,7 @@ def _keep_log(run_dir: Path, attempt: int) -> None:
 
 
 def _bar(total: int, wanted: bool | None) -> Any:
+    """``progress_bar`` for ``execute``, whose parameter of that name hides the function."""
     return progress_bar(total, wanted)
 
 
