@@ -22,6 +22,7 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import TypeVar
 
 from musclenet.nodes.scenario.scenario_file import Scenario, ScenarioError
 from musclenet.nodes.scenario.summary import format_summary, summarize
@@ -29,6 +30,7 @@ from musclenet.nodes.scenario.trace import Trace
 from musclenet.protocol import keys
 from musclenet.protocol.codec import decode, decode_as
 from musclenet.protocol.errors import ProtocolError
+from musclenet.protocol.message_base import Message
 from musclenet.protocol.messages import (
     BaseReference,
     MuscleCommand,
@@ -69,12 +71,26 @@ def default_max_wall(duration: float) -> float:
     return 30.0 + 20.0 * duration if duration > 0 else float("inf")
 
 
-def _wait_query(rt: NodeRuntime, key: str, what: str, timeout: float) -> bytes | None:
+M = TypeVar("M", bound=Message)
+
+
+def _wait_query(rt: NodeRuntime, key: str, what: str, timeout: float,
+                expect: type[M] | None = None) -> M | bytes | None:
+    """The first reply to ``key`` within ``timeout`` s (None: stopped or none came).
+
+    With ``expect`` the reply is decoded as that message; a reply that does not decode (a
+    faulty or forged peer) is counted and reported as bad input and the wait goes on, so one
+    malformed reply cannot end the scenario."""
     deadline = time.monotonic() + timeout
     announced = False
     while not rt.stop and time.monotonic() < deadline:
         for payload in rt.query(key, timeout=1.0):
-            return payload
+            if expect is None:
+                return payload
+            try:
+                return decode_as(payload, expect)
+            except ProtocolError as exc:
+                rt.bad_input(f"{expect.__name__}_reply", key, exc)
         if not announced:
             print(f"[scenario] waiting for {what} ({key})", flush=True)
             announced = True
@@ -102,15 +118,16 @@ class Player:
         """Wait for the plant (and the limbs and posture node addressed), send every request,
         announce; None when done, else the exit code (0: stopped, 1: a node never came)."""
         rt, scenario = self.rt, self.scenario
-        payload = _wait_query(rt, rt.key(keys.PLANT, keys.INFO), "the plant", wait_timeout)
-        if payload is None:
+        plant = _wait_query(rt, rt.key(keys.PLANT, keys.INFO), "the plant", wait_timeout, PlantInfo)
+        if plant is None:
             return 0 if rt.stop else 1
-        self.plant = plant = decode_as(payload, PlantInfo)
+        self.plant = plant
         for limb in sorted({p.limb for p in scenario.params}):
-            got = _wait_query(rt, rt.key(limb, keys.PARAMS), f"limb {limb}", wait_timeout)
+            got = _wait_query(rt, rt.key(limb, keys.PARAMS), f"limb {limb}", wait_timeout,
+                              ReflexParams)
             if got is None:
                 return 0 if rt.stop else 1
-            self.base_params[limb] = decode_as(got, ReflexParams)
+            self.base_params[limb] = got
         if scenario.targets and _wait_query(rt, rt.key("posture", keys.INFO), "the posture node",
                                             wait_timeout) is None:
             return 0 if rt.stop else 1
