@@ -46,7 +46,7 @@ from musclenet.protocol.messages import (
     SensorFrame,
 )
 from musclenet.protocol.runtime.goodbye import GoodbyeWatch
-from musclenet.protocol.runtime.inbox import Received
+from musclenet.protocol.runtime.inbox import Received, decode_received
 from musclenet.protocol.runtime.node import NodeRuntime
 from musclenet.protocol.runtime.transport import Transport
 from musclenet.protocol.session import NetworkOptions, add_network_arguments, network_options
@@ -199,7 +199,7 @@ class Limb:
 
     def take_params(self, rx: Received) -> None:
         try:
-            params = decode_as(rx.payload, ReflexParams)
+            params = decode_received(rx, ReflexParams)
             if params.limb != self.name:
                 raise ProtocolError(f"parameters for limb {params.limb!r}")
             self._compile(params)  # refuse now what would fail at apply time

@@ -47,7 +47,6 @@ from musclenet.nodes.plant.gate import CommandGate
 from musclenet.nodes.plant.tick_stats import TickStats, TickTimes, write_latency_log
 from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription
 from musclenet.protocol import keys
-from musclenet.protocol.codec import encode
 from musclenet.protocol.messages import (
     BodyPoses,
     DisturbanceRequest,
@@ -301,9 +300,8 @@ class Plant(Collection):
             self._poses_every = 0
             return
         key = self.rt.key(keys.PLANT, keys.POSES)
-        self.rt.publisher(key, drop=True).put(encode(BodyPoses(
-            seq=seq, t=t, stamp_ns=time.time_ns(), bodies=poses.names,
-            pos=poses.pos.reshape(-1), quat=poses.quat.reshape(-1))))
+        self.rt.publish(key, BodyPoses(seq=seq, t=t, stamp_ns=time.time_ns(), bodies=poses.names,
+                                       pos=poses.pos.reshape(-1), quat=poses.quat.reshape(-1)), drop=True)
 
     # -- main loop --------------------------------------------------------------------------
     def run(self, announced: Callable[[], None] | None = None) -> int:

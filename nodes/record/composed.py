@@ -1,9 +1,10 @@
 """The recording of a composed run: the bus's samples through the recorder's own logger.
 
 In a composed run (``nodes/launch/compose.py``) no recorder process subscribes; the bus hands
-every sample published under ``{root}/{robot}/`` to ``Tap.add`` as (key, payload), the bytes a
-recorder would have received, and ``Tap.write`` puts them through the same ``RecordLogger``
-(decode, per-stream counters, rows, the 3D view) into the ``.rrd`` after the run, and writes
+every sample published under ``{root}/{robot}/`` to ``Tap.add`` (a node's message as itself,
+``Delivered``, exactly what its bytes decode to; other samples as bytes), and ``Tap.write``
+puts them through the same ``RecordLogger`` (decode where there are only bytes, per-stream
+counters, rows, the 3D view) into the ``.rrd`` after the run, and writes
 ``recorder_stats.json`` beside it. Doing it after the tick loop instead of between ticks
 costs the same CPU but keeps it off the lockstep loop (docs/performance.md has the figures).
 """
@@ -22,6 +23,7 @@ from musclenet.nodes.record.blueprint import default_blueprint
 from musclenet.nodes.record.recorder import STATS_FILE
 from musclenet.nodes.record.rerun_log import RecordLogger
 from musclenet.protocol.messages import PlantInfo, ReflexParams
+from musclenet.protocol.runtime.inbox import Delivered, Received
 
 #: rows are sent to Rerun every this many samples (the recorder's default --flush-every)
 FLUSH_EVERY = 2000
@@ -33,14 +35,14 @@ class Tap:
 
     root: str
     robot: str
-    samples: list[tuple[str, bytes]] = field(default_factory=list)
+    samples: list[Received] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self._prefix = f"{self.root}/{self.robot}/"
 
-    def add(self, key: str, payload: bytes) -> None:
-        if key.startswith(self._prefix):
-            self.samples.append((key, payload))
+    def add(self, rx: Received) -> None:
+        if rx.key.startswith(self._prefix):
+            self.samples.append(rx)
 
     def write(self, out: Path, info: PlantInfo | None, params: list[ReflexParams],
               c_prime: float = 15.0, model: Path | None = None, view_hz: float = 30.0,
@@ -63,8 +65,11 @@ class Tap:
                 logger.add_statics(view.statics())
         for p in params:
             logger.set_params(p)
-        for i, (key, payload) in enumerate(self.samples):
-            logger.ingest(key, payload)
+        for i, rx in enumerate(self.samples):
+            if type(rx) is Delivered:
+                logger.ingest(rx.key, b"", rx.message)
+            else:
+                logger.ingest(rx.key, rx.payload)
             if i % FLUSH_EVERY == FLUSH_EVERY - 1:
                 logger.flush(rec)
         logger.flush(rec)

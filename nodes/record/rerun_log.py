@@ -131,12 +131,13 @@ class RecordLogger:
     clock: Callable[[], float] = time.monotonic  # for the limits' seq order
 
     # ------------------------------------------------------------------ inputs
-    def ingest(self, key: str, payload: bytes) -> Message | None:
-        """Count, decode and buffer one sample; a malformed payload is counted and dropped."""
+    def ingest(self, key: str, payload: bytes, msg: Message | None = None) -> Message | None:
+        """Count, decode and buffer one sample; a malformed payload is counted and dropped.
+        ``msg``: the message itself (a composed run's), taken instead of decoding ``payload``."""
         s = self.stats.stream(key)
         s.received += 1
         try:
-            msg = codec.decode(payload)
+            msg = codec.decode(payload) if msg is None else msg
         except ProtocolError as exc:
             s.malformed += 1
             s.last_error = f"{type(exc).__name__}: {exc}"

@@ -27,7 +27,7 @@ from musclenet.nodes.scenario.scenario_file import Scenario, ScenarioError
 from musclenet.nodes.scenario.summary import format_summary, summarize
 from musclenet.nodes.scenario.trace import Trace
 from musclenet.protocol import keys
-from musclenet.protocol.codec import decode, decode_as
+from musclenet.protocol.codec import decode_as
 from musclenet.protocol.errors import ProtocolError
 from musclenet.protocol.messages import (
     BaseReference,
@@ -38,7 +38,7 @@ from musclenet.protocol.messages import (
     ReflexParams,
     SensorFrame,
 )
-from musclenet.protocol.runtime.inbox import Received
+from musclenet.protocol.runtime.inbox import Received, decode_received
 from musclenet.protocol.runtime.node import NodeRuntime
 from musclenet.protocol.runtime.priority import (
     add_observer_priority_argument,
@@ -135,7 +135,7 @@ class Player:
     def take(self, rx: Received) -> None:
         """Trace one observed message, if it passes the stream filter (else count it)."""
         try:
-            msg = decode(rx.payload)
+            msg = decode_received(rx)
         except ProtocolError as exc:
             self.rt.bad_input("observed", rx.key, exc)
             return

@@ -18,12 +18,11 @@ from typing import TYPE_CHECKING
 import zenoh
 
 from musclenet.protocol import keys
-from musclenet.protocol.codec import decode_as
 from musclenet.protocol.errors import ProtocolError
 from musclenet.protocol.messages import NodeEvent
+from musclenet.protocol.runtime.inbox import Received, decode_received
 
 if TYPE_CHECKING:
-    from musclenet.protocol.runtime.inbox import Received
     from musclenet.protocol.runtime.transport import Transport
 
 GOODBYE = "node_stopping"
@@ -42,7 +41,7 @@ class GoodbyeWatch:
 
     def _on_rx(self, rx: Received) -> None:
         try:
-            msg = decode_as(rx.payload, NodeEvent)
+            msg = decode_received(rx, NodeEvent)
         except ProtocolError:
             return  # the nodes that consume events count malformed ones; this only listens
         if msg.kind == GOODBYE:

@@ -14,9 +14,15 @@ import queue
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import zenoh
 from zenoh.handlers import RingChannel
+
+from musclenet.protocol.codec import decode, encode
+from musclenet.protocol.messages import Message
+
+M = TypeVar("M", bound=Message)
 
 
 @dataclass(frozen=True)
@@ -39,6 +45,44 @@ class SharedReceived(Received):
     """
 
     decoded: dict = field(default_factory=dict, compare=False, repr=False)
+
+
+class Delivered(Received):
+    """One sample of a composition that carries the message its publisher built (``LocalBus``).
+
+    Receivers take ``message`` itself (``NodeRuntime.decode_or_count``, ``decode_received``)
+    instead of decoding bytes: for every message a node builds, ``decode(encode(m))`` equals
+    ``m`` field by field, type for type and bit for bit (msgpack keeps float64 exactly;
+    ``tests/test_delivered.py`` checks every message of composed runs), so what a receiver
+    computes from it is what it would compute from the bytes. The message's arrays were made
+    read-only when it was published, so no receiver can change what another sees.
+    ``payload``, the wire bytes, is encoded on first use (a receiver that reads bytes, or one
+    that expects another type and must get the codec's own error).
+    """
+
+    message: Message
+
+    def __init__(self, key: str, message: Message, recv_ns: int) -> None:  # noqa: D107
+        object.__setattr__(self, "key", key)
+        object.__setattr__(self, "recv_ns", recv_ns)
+        object.__setattr__(self, "message", message)
+        object.__setattr__(self, "_payload", None)
+
+    @property  # type: ignore[override]
+    def payload(self) -> bytes:  # noqa: D102
+        raw = self.__dict__["_payload"]
+        if raw is None:
+            raw = encode(self.message)
+            object.__setattr__(self, "_payload", raw)
+        return raw
+
+
+def decode_received(rx: Received, expect: type[M] | None = None) -> Message:
+    """The message of ``rx``: its publisher's own if it carries it (``Delivered``; of type
+    ``expect`` if given), else decoded from its bytes. Raises what ``decode`` raises."""
+    if type(rx) is Delivered and (expect is None or type(rx.message) is expect):
+        return rx.message
+    return decode(rx.payload, expect)
 
 
 class Inbox:

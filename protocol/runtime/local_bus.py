@@ -1,9 +1,12 @@
 """In-process delivery: a ``Transport`` for nodes composed into one process and one thread.
 
-A ``LocalBus`` routes what its nodes publish to their subscriptions directly (the same
-encoded bytes the Zenoh transport would carry; a sample with several receivers is decoded
-once, from those bytes, by the first receiver's ``decode_or_count``, and the others get that
-message read-only: ``SharedReceived``). Each node gets its own ``LocalTransport``
+A ``LocalBus`` routes what its nodes publish to their subscriptions directly. A node's
+message goes as itself (``publish_message``: a ``Delivered`` sample; no encode, no decode;
+its arrays made read-only, so no receiver can change what another sees), as exact as its
+bytes (``inbox.Delivered`` says why). Raw bytes (``publish``, and every sample from another
+thread, encoded there) go as bytes; with several receivers they are decoded once, by the
+first receiver's ``decode_or_count``, and the others get that message read-only
+(``SharedReceived``). Each node gets its own ``LocalTransport``
 (``bus.transport()``) so that closing a node undeclares exactly its subscriptions, tokens and
 queryables.
 
@@ -31,7 +34,11 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from musclenet.protocol.runtime.inbox import Received, SharedReceived
+import numpy as np
+
+from musclenet.protocol.codec import encode
+from musclenet.protocol.messages import Message
+from musclenet.protocol.runtime.inbox import Delivered, Received, SharedReceived
 
 
 def key_matches(pattern: str, key: str) -> bool:
@@ -134,8 +141,8 @@ class LocalBus:
     live_subs: list[_Sub] = field(default_factory=list)
     tokens: dict[str, int] = field(default_factory=dict)
     queryables: list[tuple[str, Callable[[], bytes]]] = field(default_factory=list)
-    #: called with (key, payload) for every sample published (the composed recording)
-    taps: list[Callable[[str, bytes], None]] = field(default_factory=list)
+    #: called with every sample published, before its receivers (the composed recording)
+    taps: list[Callable[[Received], None]] = field(default_factory=list)
     _routes: dict[str, list[_Sub]] = field(default_factory=dict)
     _pending: deque[LocalInbox] = field(default_factory=deque)
     _foreign: deque[tuple[str, bytes]] = field(default_factory=deque)
@@ -153,17 +160,42 @@ class LocalBus:
                 self._foreign.append((key, payload))
             self._foreign_event.set()
             return
-        for tap in self.taps:
-            tap(key, payload)
         routes = self._routes.get(key)
         if routes is None:
-            routes = self._routes[key] = [s for s in self.subs if key_matches(s.pattern, key)]
-        if routes:
+            routes = self._route(key)
+        if routes or self.taps:
             # several receivers: the first one's decode is kept for the others (SharedReceived)
-            rx = (Received(key, payload, time.time_ns()) if len(routes) == 1
+            rx = (Received(key, payload, time.time_ns()) if len(routes) <= 1
                   else SharedReceived(key, payload, time.time_ns()))
+            for tap in self.taps:
+                tap(rx)
             for sub in routes:
                 sub.deliver(rx)
+
+    def publish_message(self, key: str, msg: Message) -> None:
+        """Publish ``msg`` itself (``Delivered``); from another thread, its bytes (``publish``).
+
+        Its arrays become read-only: a receiver that wrote into one, or a publisher that wrote
+        into an array it has published, fails loudly instead of changing what others see."""
+        if threading.get_ident() != self.owner:
+            self.publish(key, encode(msg))
+            return
+        routes = self._routes.get(key)
+        if routes is None:
+            routes = self._route(key)
+        if routes or self.taps:
+            for value in msg.__dict__.values():
+                if type(value) is np.ndarray:
+                    value.flags.writeable = False
+            rx = Delivered(key, msg, time.time_ns())
+            for tap in self.taps:
+                tap(rx)
+            for sub in routes:
+                sub.deliver(rx)
+
+    def _route(self, key: str) -> list[_Sub]:
+        routes = self._routes[key] = [s for s in self.subs if key_matches(s.pattern, key)]
+        return routes
 
     def subscribe(self, pattern: str, deliver: Callable[[Received], None]) -> _Sub:
         sub = _Sub(pattern, deliver, self)
@@ -273,6 +305,9 @@ class _Publisher:
     def put(self, payload: bytes) -> None:
         self._bus.publish(self._key, payload)
 
+    def put_message(self, msg: Message) -> None:
+        self._bus.publish_message(self._key, msg)
+
     def undeclare(self) -> None:
         pass
 
@@ -281,6 +316,7 @@ class LocalTransport:
     """One node's view of a ``LocalBus`` (the ``Transport`` interface, ``transport.py``)."""
 
     needs_goodbye_pause = False  # delivery is immediate: a goodbye cannot be overtaken
+    carries_messages = True  # publishers take messages: receivers get the message itself
 
     def __init__(self, bus: LocalBus) -> None:
         self.bus = bus

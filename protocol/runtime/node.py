@@ -27,7 +27,7 @@ from musclenet.protocol.codec import decode, encode
 from musclenet.protocol.errors import ProtocolError
 from musclenet.protocol.messages import Message, NodeEvent, NodeInfo, NodeStatus
 from musclenet.protocol.runtime.goodbye import GOODBYE, GOODBYE_S
-from musclenet.protocol.runtime.inbox import ChannelInbox, Inbox, Received
+from musclenet.protocol.runtime.inbox import ChannelInbox, Delivered, Inbox, Received
 from musclenet.protocol.runtime.stop_signals import on_stop_signal
 from musclenet.protocol.runtime.transport import MSGPACK, Handle, Publisher, Transport, ZenohTransport
 from musclenet.protocol.session import NetworkOptions, open_session
@@ -106,11 +106,13 @@ class NodeRuntime:
         self._publishers: dict[str, Publisher] = {}
         self._inboxes: list[Inbox | ChannelInbox] = []
         self._handles: list[Handle] = []
+        self._carries_messages = False  # the transport's publishers take messages, not bytes
 
     # -- lifecycle --------------------------------------------------------------------------
     def __enter__(self) -> NodeRuntime:
         if self._given_transport is not None:  # in-process: the runner owns signals and threads
             self.transport = self._given_transport
+            self._carries_messages = self._given_transport.carries_messages
             return self
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         self.stop.install()  # before the session: its threads must not be the ones told
@@ -189,8 +191,13 @@ class NodeRuntime:
             self._publishers[key_expr] = pub
         return pub
 
-    def publish(self, key_expr: str, msg: Message, realtime: bool = False) -> None:
-        self.publisher(key_expr, realtime).put(encode(msg))
+    def publish(self, key_expr: str, msg: Message, realtime: bool = False, drop: bool = False) -> None:
+        """Publish ``msg`` (encoded; on an in-process bus, the message itself: ``Delivered``)."""
+        pub = self.publisher(key_expr, realtime, drop)
+        if self._carries_messages:
+            pub.put_message(msg)  # type: ignore[attr-defined]
+        else:
+            pub.put(encode(msg))
 
     def inbox(self, *key_exprs: str, wakes: ChannelInbox | None = None) -> Inbox:
         """Subscribe to each key expression; all their samples queue in one Inbox, in order.
@@ -255,10 +262,15 @@ class NodeRuntime:
     def decode_or_count(self, rx: Received, expect: type[Message], what: str) -> Message | None:
         """Decode ``rx`` as ``expect``; on failure count, report, and return None.
 
-        A ``SharedReceived`` (one sample, several receivers in a composition) is decoded once
-        for all of them: the first decode of its bytes is kept, read-only, and returned to the
-        others.
+        In a composition a ``Delivered`` sample's own message is returned (of another type: its
+        bytes are decoded, which fails as on the network). A ``SharedReceived`` (bytes with
+        several receivers) is decoded once for all of them: the first decode of its bytes is
+        kept, read-only, and returned to the others.
         """
+        if type(rx) is Delivered:
+            msg = rx.message
+            if type(msg) is expect:
+                return msg
         memo = getattr(rx, "decoded", None)
         if memo is not None:
             msg = memo.get(expect)

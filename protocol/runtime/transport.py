@@ -41,6 +41,9 @@ class Transport(Protocol):
 
     #: whether a stopping node should wait for its goodbye to travel before its token goes
     needs_goodbye_pause: bool
+    #: whether publishers also take messages (``put_message``: an in-process bus hands the
+    #: message itself to its receivers); else ``NodeRuntime`` encodes and ``put``s bytes
+    carries_messages: bool
 
     def publisher(self, key_expr: str, realtime: bool, drop: bool, local_only: bool = False) -> Publisher: ...
     def inbox(self, key_exprs: tuple[str, ...], wakes: ChannelInbox | None) -> Inbox: ...
@@ -68,6 +71,7 @@ class ZenohTransport:
     """A ``Transport`` on one Zenoh session (``session`` stays reachable for Zenoh-only tools)."""
 
     needs_goodbye_pause = True
+    carries_messages = False
 
     def __init__(self, session: zenoh.Session) -> None:
         self.session = session
