@@ -135,3 +135,31 @@ def test_a_sample_with_several_receivers_is_decoded_once_and_read_only() -> None
     for rt, box in zip(runtimes, boxes, strict=True):
         assert rt.decode_or_count(box.get(timeout=0.0), SensorFrame, "sensors") is None  # type: ignore[arg-type]
         assert rt.counters["dropped_sensors"] == 1
+
+
+def test_compose_honours_duration_and_refuses_what_it_cannot_use(tmp_path: Path, capsys) -> None:  # noqa: ANN001
+    """``launch FILE --compose --duration D`` stops after D wall seconds, as the supervisor
+    does; ``--port`` and ``--grace`` mean nothing without processes and are refused."""
+    import argparse
+
+    from musclenet.nodes.launch import cli as launch_cli
+
+    scenario = write_scenario(tmp_path / "s.toml", "long", 600.0)  # far more than 1.5 s of wall time
+    cfg = _config(tmp_path, scenario)
+    launch = tmp_path / "l.toml"
+    launch.write_text("".join(f'[[process]]\nname = "{p.name}"\ncommand = "{p.command}"\n'
+                              f'args = {list(p.args)!r}\n'.replace("'", '"') for p in cfg.processes))
+    parser = argparse.ArgumentParser()
+    launch_cli.add_arguments(parser)
+    for extra in (["--port", "7447"], ["--grace", "1"]):
+        assert launch_cli.run(parser.parse_args([str(launch), "--compose", *extra])) == 2
+        assert f"{extra[0]} cannot be used with --compose" in capsys.readouterr().err
+    assert launch_cli.run(parser.parse_args([str(launch), "--compose", "--dry-run"])) == 0
+    assert "left_limb: musclenet limb --limb left_arm (composed)" in capsys.readouterr().out
+    assert launch_cli.run(parser.parse_args([str(launch), "--compose", "--duration", "1.5"])) == 0
+    out = capsys.readouterr().out
+    assert "composed run duration of 1.5 s reached" in out, out[-2000:]
+    ticks = int(out.split("composed run duration of 1.5 s reached: ")[1].split(" ticks")[0])
+    assert 0 < ticks < 300_000  # stopped long before the scenario's 600 s
+    with np.load(tmp_path / "out" / "trace.npz") as trace:  # the scenario wrote what it saw
+        assert len(trace["left_arm/seq"]) > 0

@@ -44,7 +44,8 @@ def differences(a: Any, b: Any, where: str = "") -> list[str]:
     if isinstance(a, (list, tuple)):
         if len(a) != len(b):
             return [f"{where}: lengths {len(a)} vs {len(b)}"]
-        return [d for i, (x, y) in enumerate(zip(a, b, strict=True)) for d in differences(x, y, f"{where}[{i}]")]
+        return [d for i, (x, y) in enumerate(zip(a, b, strict=True))
+                for d in differences(x, y, f"{where}[{i}]")]
     if isinstance(a, dict):
         if list(a) != list(b):
             return [f"{where}: keys {list(a)} vs {list(b)}"]
@@ -103,7 +104,8 @@ def test_every_message_of_a_composed_run_is_its_bytes_exactly(tmp_path: Path) ->
             seen.append((rx, encode(rx.message)))  # the bytes the network would carry, now
 
     with (tmp_path / "launch.log").open("w") as log:
-        result = run_composed(_config(tmp_path, scenario), log, started=lambda comp: comp.bus.taps.append(tap))
+        result = run_composed(_config(tmp_path, scenario), log,
+                              started=lambda comp: comp.bus.taps.append(tap))
     assert result.exit_code == 0, (tmp_path / "launch.log").read_text()[-3000:]
     types = {type(rx.message).__name__ for rx, _ in seen}
     for name in ("SensorFrame", "MuscleCommand", "BaseReference", "ReflexParams", "NodeEvent",

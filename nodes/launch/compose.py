@@ -109,6 +109,8 @@ class Composition:
     def _runtime(self, rt: NodeRuntime) -> NodeRuntime:
         rt.__enter__()
         self.runtimes.append(rt)
+        if self.reason:  # stopped before this node existed
+            rt.stop.set()
         return rt
 
     def _scenario_duration(self) -> float:
@@ -274,13 +276,34 @@ def run_composed(config: LaunchConfig, log: TextIO | None = None,
             signal.signal(sig, handler)
 
 
-def main_compose(config: LaunchConfig) -> int:
-    """``musclenet launch FILE --compose``: run it, say how it went; the exit code."""
+def main_compose(config: LaunchConfig, duration: float | None = None, dry_run: bool = False) -> int:
+    """``musclenet launch FILE --compose``: run it, say how it went; the exit code.
+
+    ``duration`` (else the file's ``[launch].duration``): stop after this many wall seconds,
+    as the supervisor does; ``dry_run``: only check that the file can be composed."""
+    duration = duration if duration is not None else config.duration
+    timers: list[threading.Timer] = []
+
+    def arm(comp: Composition) -> None:
+        if duration is not None:
+            timer = threading.Timer(duration, comp.stop, (f"duration of {duration:g} s reached",))
+            timer.daemon = True
+            timers.append(timer)
+            timer.start()
+
     try:
-        result = run_composed(config)
+        if dry_run:
+            comp = Composition(config)
+            for proc, _ in comp.parsed:
+                print(f"{proc.name}: musclenet {proc.command} {' '.join(proc.args)} (composed)".rstrip())
+            return 0
+        result = run_composed(config, started=arm)
     except ComposeError as exc:
         print(f"musclenet launch: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        for timer in timers:
+            timer.cancel()
     rtf = result.ticks / max(result.loop_wall_s, 1e-9)
     print(f"launch: composed run {result.reason}: {result.ticks} ticks in {result.loop_wall_s:.2f} s "
           f"of tick loop ({rtf:.0f} ticks/s), {result.wall_s:.2f} s in all", flush=True)

@@ -63,10 +63,7 @@ class Delivered(Received):
     message: Message
 
     def __init__(self, key: str, message: Message, recv_ns: int) -> None:  # noqa: D107
-        object.__setattr__(self, "key", key)
-        object.__setattr__(self, "recv_ns", recv_ns)
-        object.__setattr__(self, "message", message)
-        object.__setattr__(self, "_payload", None)
+        self.__dict__.update(key=key, recv_ns=recv_ns, message=message, _payload=None)
 
     @property  # type: ignore[override]
     def payload(self) -> bytes:  # noqa: D102

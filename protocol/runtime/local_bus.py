@@ -28,17 +28,19 @@ Liveliness tokens, their subscriptions (with history) and queryables work as in 
 """
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from musclenet.protocol.codec import encode
 from musclenet.protocol.messages import Message
 from musclenet.protocol.runtime.inbox import Delivered, Received, SharedReceived
+
+#: the array fields of each message class (wire kind f8[]: constructors make them ndarrays)
+_ARRAYS: dict[type, tuple[str, ...]] = {}
 
 
 def key_matches(pattern: str, key: str) -> bool:
@@ -184,9 +186,13 @@ class LocalBus:
         if routes is None:
             routes = self._route(key)
         if routes or self.taps:
-            for value in msg.__dict__.values():
-                if type(value) is np.ndarray:
-                    value.flags.writeable = False
+            fields = msg.__dict__
+            names = _ARRAYS.get(type(msg))
+            if names is None:
+                names = _ARRAYS[type(msg)] = tuple(f.name for f in dataclasses.fields(msg)  # type: ignore[arg-type]
+                                                   if f.metadata.get("wire") == "f8[]")
+            for name in names:
+                fields[name].setflags(write=False)
             rx = Delivered(key, msg, time.time_ns())
             for tap in self.taps:
                 tap(rx)
