@@ -143,3 +143,30 @@ def test_a_dead_worker_and_a_failing_call_are_told_apart() -> None:
     finally:
         pool.close()
     assert len(pool.pids) == 2 and not [pid for pid in pool.pids if alive(pid)]
+
+
+def test_lasting_workers_serve_many_executes_and_end_with_their_block(tmp_path: Path,
+                                                                      recorded: list[Recorded]) -> None:
+    """A study's or a sweep's batches reuse one set of worker processes (no new start-up per
+    batch) and get the same bytes."""
+    base = LaunchConfig.from_file(default_deploy_dir() / "local.toml")
+    before = children()
+    composed = exp_runs.real_runner("composed")
+    with exp_runs.lasting_workers(2, composed) as pool:
+        assert pool is not None and pool.pids == []  # started when first needed
+        first = exp_runs.execute(specs(tmp_path / "a", {"none", "reflex"}), base, [], 2, runner=composed,
+                                 progress_bar=False, pool=pool)
+        pids = pool.pids
+        second = exp_runs.execute(specs(tmp_path / "b", {"none", "reflex"}), base, [], 2, runner=composed,
+                                  progress_bar=False, pool=pool)
+        assert len(pids) == 2 and pool.pids == pids and all(alive(pid) for pid in pids)
+        with pytest.raises(ValueError, match="the pool has 2"):
+            exp_runs.execute(specs(tmp_path / "c", {"none"}), base, [], 3, runner=composed, pool=pool)
+    assert len(recorded) == 1  # execute started none of its own
+    assert not [pid for pid in pids if alive(pid)] and children() == before
+    assert [d.error for d in first + second] == [""] * 4
+    for cond in ("none", "reflex"):
+        a = (tmp_path / "a" / "protective" / cond / "trace.npz").read_bytes()
+        assert a == (tmp_path / "b" / "protective" / cond / "trace.npz").read_bytes(), cond
+    with exp_runs.lasting_workers(1, composed) as none:
+        assert none is None  # one at a time: in this process, as execute does

@@ -240,25 +240,50 @@ def needs_processes(runner: Runner, workers: int) -> bool:
 
 
 @contextmanager
-def _run_where(runner: Runner, workers: int) -> Iterator[Runner]:
-    """``runner``, or, when ``needs_processes``, it made in worker processes that are all
-    ended when the block ends (killed at once if it ends by an exception, e.g. Ctrl-C)."""
+def lasting_workers(workers: int, runner: Runner = _real_runner) -> Iterator[WorkerProcesses | None]:
+    """Worker processes kept for many ``execute`` calls (a study's batches of trials, a
+    sweep's batches of points; pass them as ``execute(..., pool=)``), so each worker imports
+    MuJoCo and the nodes once, not once per batch; None when ``execute`` would use none
+    (``needs_processes``). Each starts when first needed; all end with the block (killed at
+    once if it ends by an exception, e.g. Ctrl-C)."""
     if not needs_processes(runner, workers):
-        yield runner
+        yield None
         return
-    pool = WorkerProcesses(workers)
+    with _closing(WorkerProcesses(workers)) as pool:
+        yield pool
+
+
+@contextmanager
+def _closing(pool: WorkerProcesses) -> Iterator[WorkerProcesses]:
     try:
-        yield InWorkers(runner, pool)
+        yield pool
     except BaseException:
         pool.close(kill=True)
         raise
     pool.close()
 
 
+@contextmanager
+def _run_where(runner: Runner, workers: int, pool: WorkerProcesses | None) -> Iterator[Runner]:
+    """``runner``, or, when ``needs_processes``, it made in worker processes: ``pool`` (left
+    running), else ones of its own that are all ended when the block ends."""
+    if not needs_processes(runner, workers):
+        yield runner
+        return
+    if pool is not None:
+        if pool.size < workers:
+            raise ValueError(f"{workers} runs at once need {workers} worker processes, "
+                             f"the pool has {pool.size}")
+        yield InWorkers(runner, pool)
+        return
+    with _closing(WorkerProcesses(workers)) as own:
+        yield InWorkers(runner, own)
+
+
 def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], workers: int = 1,
             report: Callable[[int, int, Done], None] | None = None, runner: Runner = _real_runner,
             progress_bar: bool | None = None, retries: int = 0, resume: bool = False,
-            physicals: list[list[str]] | None = None) -> list[Done]:
+            physicals: list[list[str]] | None = None, pool: WorkerProcesses | None = None) -> list[Done]:
     """Run every spec, ``workers`` at a time; a failed run is tried again up to ``retries``
     times (a loaded machine can make a process miss its stop deadline; the failed attempt's
     log is kept as ``launch.failed-N.log``), then reported, and the others go on. ``resume``:
@@ -268,7 +293,8 @@ def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], worke
     bar on stderr (default: when stderr is a terminal). Ctrl-C stops the runs under way and
     re-raises. ``physicals``: each spec's own plant options (a sweep over one), instead of
     ``physical`` for all. Composed real runs, more than one at once, are made in worker
-    processes (``needs_processes``), all ended by the time this returns or raises.
+    processes (``needs_processes``): ``pool``'s (``lasting_workers``), else ones of its own,
+    all ended by the time this returns or raises.
     """
     if workers < 1:
         raise ValueError(f"--workers must be at least 1, got {workers}")
@@ -312,7 +338,7 @@ def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], worke
 
     bar = _bar(len(specs), progress_bar)
     finished: list[Done] = []
-    with _run_where(runner, workers) as run:  # worker processes, if any, end with the block
+    with _run_where(runner, workers, pool) as run:  # worker processes of its own end with the block
         pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="exp-run")
         try:
             pending: set[Future[Done]] = {pool.submit(one, s) for s in specs}

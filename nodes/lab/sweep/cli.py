@@ -79,18 +79,21 @@ def config_from_args(args: argparse.Namespace) -> Any:
                        retries=args.retries, storage=args.storage, keep_recordings=args.keep_recordings)
 
 
-def executor(cfg: Any, launch: Path | None, run_one: Any) -> Any:
+def executor(cfg: Any, launch: Path | None, run_one: Any, pool: Any = None) -> Any:
     """``execute`` bound to the sweep's settings: (specs, each spec's plant options, report) ->
     finished runs. A sweep over a plant option runs points with different ones together, so
     each run is handed its own (``execute``'s ``physicals``: data, so a composed run can be
     sent to a worker process). ``run_one``: execute's per-run runner
-    (``runner_choice.resolve``; None: execute's default)."""
+    (``runner_choice.resolve``; None: execute's default). ``pool``: worker processes for every
+    batch (``runs.lasting_workers``; None: each batch starts its own)."""
     from musclenet.nodes.lab.experiment import runs as exp_runs
     from musclenet.nodes.launch.config import LaunchConfig
     from musclenet.nodes.launch.demo import default_deploy_dir
 
     base = LaunchConfig.from_file(launch or default_deploy_dir() / "local.toml")
-    extra = {} if run_one is None else {"runner": run_one}
+    extra: dict[str, Any] = {} if run_one is None else {"runner": run_one}
+    if pool is not None:
+        extra["pool"] = pool
 
     def run(specs: list[Any], physicals: list[list[str]], report: Any) -> list[Any]:
         return exp_runs.execute(specs, base, [], cfg.workers, report=report, progress_bar=False,
@@ -100,13 +103,26 @@ def executor(cfg: Any, launch: Path | None, run_one: Any) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
+    """The sweep, its batches of points on one set of worker processes (``lasting_workers``)."""
+    from musclenet.nodes.lab.experiment.runs import lasting_workers
+
+    try:
+        run_one = resolve(args.runner)
+    except ValueError as exc:
+        print(f"musclenet sweep: {exc}", file=sys.stderr)
+        return 2
+    with lasting_workers(args.workers, run_one) as pool:
+        return _run(args, run_one, pool)
+
+
+def _run(args: argparse.Namespace, run_one: Any, pool: Any) -> int:
     from musclenet.nodes.lab.experiment.cli import _sigterm_interrupts
     from musclenet.nodes.lab.sweep.sweeper import Sweep
     from musclenet.protocol.errors import ProtocolError
 
     try:
         cfg = config_from_args(args)
-        sweep = Sweep(cfg, executor(cfg, args.launch, resolve(args.runner)), progress_bar=args.progress)
+        sweep = Sweep(cfg, executor(cfg, args.launch, run_one, pool), progress_bar=args.progress)
     except (ValueError, OSError, ProtocolError) as exc:
         print(f"musclenet sweep: {exc}", file=sys.stderr)
         return 2

@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from musclenet.nodes.lab.experiment.defs import (
     COMMON_DEFAULTS,
@@ -127,9 +128,22 @@ def config_from_args(args: argparse.Namespace) -> TuneConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    """The study, its batches of trials on one set of worker processes (``lasting_workers``)."""
+    from musclenet.nodes.lab.experiment.runs import lasting_workers
+
+    try:
+        run_one = resolve(args.runner)
+    except ValueError as exc:
+        print(f"musclenet tune: {exc}", file=sys.stderr)
+        return 2
+    with lasting_workers(args.workers, run_one) as pool:
+        return _run(args, run_one, pool)
+
+
+def _run(args: argparse.Namespace, run_one: Any, pool: Any) -> int:
     try:
         cfg = config_from_args(args)
-        batch = default_runner(cfg, args.plant_set, args.launch, run_one=resolve(args.runner))
+        batch = default_runner(cfg, args.plant_set, args.launch, run_one=run_one, pool=pool)
         tuner = Tuner(cfg, batch=batch, progress_bar=args.progress)
     except (ValueError, TypeError, ProtocolError, OSError) as exc:
         print(f"musclenet tune: {exc}", file=sys.stderr)

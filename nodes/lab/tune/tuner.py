@@ -73,17 +73,21 @@ BatchRunner = Callable[[list[Job]], list["dict[str, Any] | Exception"]]
 
 
 def default_runner(cfg: TuneConfig, plant_set: list[str], launch: Path | None,
-                   run_one: Any = None) -> BatchRunner:
+                   run_one: Any = None, pool: Any = None) -> BatchRunner:
     """Real runs through the experiment's run machinery (``experiment.runs.execute``:
     ``cfg.workers`` at once — composed ones each in a worker process, network ones each on
     its own hub port — retried ``cfg.retries`` times), in ``out/runs/<exp>/trial_NNNN/``.
-    ``run_one``: execute's per-run runner (``runner_choice.resolve``; None: composed)."""
+    ``run_one``: execute's per-run runner (``runner_choice.resolve``; None: composed).
+    ``pool``: worker processes for every batch (``runs.lasting_workers``; None: each batch
+    starts its own)."""
     from musclenet.nodes.lab.experiment import runs as exp_runs
     from musclenet.nodes.launch.config import LaunchConfig
     from musclenet.nodes.launch.demo import default_deploy_dir
 
     base = LaunchConfig.from_file(launch or default_deploy_dir() / "local.toml")
-    extra = {} if run_one is None else {"runner": run_one}
+    extra: dict[str, Any] = {} if run_one is None else {"runner": run_one}
+    if pool is not None:
+        extra["pool"] = pool
 
     def run(jobs: list[Job]) -> list[dict[str, Any] | Exception]:
         limbs = [cfg.limb or PAPER_LIMB[j.exp.name] for j in jobs]
