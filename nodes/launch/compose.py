@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import gc
 import importlib
 import signal
 import sys
@@ -147,6 +148,7 @@ class Composition:
             for limb in self.limbs:
                 print(f"[limb/{limb.name}] summary {limb.summary()}", flush=True)
         finally:
+            gc.unfreeze()  # this run's objects can be collected again
             for node_rt in reversed(self.runtimes):
                 with contextlib.suppress(Exception):
                     node_rt.__exit__(None, None, None)
@@ -171,6 +173,10 @@ class Composition:
                 failed.append(f"{proc.name}: {why}")
                 self.stop(f"{proc.name} could not start")
                 return
+        # Everything built so far (MuJoCo, the nodes, the modules: ~10^5 objects) lives as
+        # long as the run: out of the cyclic GC's full collections, one of which took ~0.2 s
+        # of a 4 s run's tick loop (docs/performance.md). ``run`` unfreezes at the end.
+        gc.freeze()
 
     def _start(self, proc: ProcessConfig, args: argparse.Namespace) -> str:
         """Start one node on the bus; "" when up, else why not."""
