@@ -50,7 +50,7 @@ class CommandGate:
         if ref.shape != self._lo.shape:
             raise CommandRejected(f"ref_length has {ref.size} elements, {self.limb.name} has "
                                   f"{self._lo.size} muscles")
-        bad = np.flatnonzero((ref < self._lo) | (ref > self._hi))
+        bad = ((ref < self._lo) | (ref > self._hi)).nonzero()[0]  # flatnonzero of a 1-D array
         if bad.size:
             i = int(bad[0])
             raise CommandRejected(

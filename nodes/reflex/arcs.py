@@ -191,7 +191,7 @@ def _fast(state: ArcState, frame: SensorFrame, settings: ArcSettings) -> ArcResu
     new = ArcState(seq=frame.seq, stretch=r.state, golgi=state.golgi, recip=state.recip, stretch_t=frame.t,
                    golgi_t=state.golgi_t)
     events = tuple(ArcEvent("stretch", tr.muscle_index, tr.delta, tr.contraction, tr.inhibited)
-                   for tr in r.triggers)
+                   for tr in r.triggers) if r.triggers else ()
     z = _zeros(settings.n_muscles)
     return ArcResult(state=new, offsets=r.offsets, stretch=r.offsets, golgi=z, recip=z, events=events,
                      n_active=r.n_active)

@@ -178,14 +178,16 @@ def step(state: ReflexState, frame: SensorFrame, settings: ReflexSettings) -> St
     if not first and not gap:
         delta = signal - state.signal
         active = state.active(t)
-        quiet = not active.any()
+        # count_nonzero and nonzero: any() and flatnonzero() of these 1-D arrays, without
+        # NumPy's Python wrappers (a few µs per tick)
+        quiet = not np.count_nonzero(active)
         if settings.enabled:
             if quiet:  # nothing active: nothing inhibited, every muscle eligible
-                fired = np.flatnonzero(delta > threshold)
+                fired = (delta > threshold).nonzero()[0]
             else:
                 inhibited = settings.inhibits[active].any(axis=0)
                 eligible = ~inhibited if settings.retrigger else ~inhibited & ~active
-                fired = np.flatnonzero((delta > threshold) & eligible)
+                fired = ((delta > threshold) & eligible).nonzero()[0]
             if fired.size:
                 quiet = False
                 ramps = state.restarted(fired, t, settings.dl_stretch, settings.dt_loose)
