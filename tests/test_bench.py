@@ -102,3 +102,15 @@ def test_quick_bench_writes_the_documented_json(tmp_path) -> None:
     assert m["cores"] >= 1 and m["versions"]["eclipse-zenoh"]
     assert not _finite_numbers({k: v for k, v in r.items() if k != "meta"})
     assert "reflex latency" in proc.stdout
+
+
+def test_composed_bench_pairs_plant_alone_with_composed(tmp_path) -> None:
+    from musclenet.nodes.cli import main as cli_main
+
+    out = tmp_path / "composed.json"
+    assert cli_main(["bench", "--composed", "1", "--quick", "--out", str(out), "--workdir", str(tmp_path)]) == 0
+    pair = json.loads(out.read_text())["pairs"][0]
+    assert pair["plant_alone_rtf"] > 0 and pair["composed_rtf"] > 0 and pair["composed_cpu_us_per_tick"] > 0
+    assert abs(pair["vs_plant_alone"] - pair["composed_rtf"] / pair["plant_alone_rtf"]) < 0.01
+    assert set(pair["tick_phase_p50_us"]) == {"publish", "collect", "step"}
+    assert cli_main(["bench", "--composed", "0", "--out", str(out)]) == 2

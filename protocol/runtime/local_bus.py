@@ -125,6 +125,8 @@ class LocalInbox:
         return q.popleft()
 
     def drain(self) -> list[Received]:
+        if not self._q:  # the common case: a dozen empty drains per tick
+            return []
         out = list(self._q)
         self._q.clear()
         return out

@@ -292,6 +292,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=None,
                         help="JSON results (default bench.json, or soak.json with --soak)")
     parser.add_argument("--quick", action="store_true", help="a tiny run with the same JSON shape (tests)")
+    parser.add_argument("--composed", type=int, default=None, metavar="N",
+                        help="instead: only plant_alone_rtf and composed_rtf, N pairs alternating "
+                             "(~15 s each; --out defaults to composed.json)")
     parser.add_argument("--workdir", type=Path, default=None,
                         help="where the runs' logs/recordings go (default: a temporary directory)")
     parser.add_argument("--soak", type=float, default=None, metavar="SECONDS",
@@ -306,6 +309,16 @@ def run(args: argparse.Namespace) -> int:
     workdir = args.workdir or Path(tempfile.mkdtemp(prefix="musclenet-bench-"))
     if args.soak is not None:
         return run_soak(args, workdir)
+    if args.composed is not None:
+        from musclenet.nodes.lab.bench.composed import composed_bench, composed_table
+
+        if args.composed < 1:
+            print("musclenet bench: error: --composed must be at least 1", file=sys.stderr)
+            return 2
+        q = args.quick
+        result = composed_bench(workdir, args.composed, 0.2 if q else 4.0, 0.5 if q else 4.0)
+        _write(result, args.out or Path("composed.json"), composed_table, workdir)
+        return 0
     result = bench(args.quick, workdir, log=lambda s: print(s, flush=True))
     _write(result, args.out or Path("bench.json"), table, workdir)
     return 0

@@ -9,6 +9,7 @@ seconds per wall second of the plant's tick loop; writing the recording afterwar
 from __future__ import annotations
 
 import json
+import os
 import re
 import time
 from pathlib import Path
@@ -55,3 +56,35 @@ def composed_run(duration_s: float, workdir: Path) -> dict:
             "tick_period_us": plant.get("tick_period_us", {}),
             "tick_phase_us": plant.get("tick_phase_us", {}),
             "deadline_misses": plant.get("deadline_misses")}
+
+
+def composed_bench(workdir: Path, repeat: int = 1, duration_s: float = 4.0,
+                   plant_alone_s: float = 4.0) -> dict:
+    """``musclenet bench --composed``: ``plant_alone_rtf`` and ``composed_rtf`` only, as the whole
+    bench measures them, ``repeat`` times alternating (the machine's speed drifts: compare
+    within one run), with the CPU per tick and the load average before each pair."""
+    from musclenet.plant.musashi.bench import run_plant_alone  # MuJoCo import only here
+
+    pairs = []
+    for i in range(repeat):
+        load = os.getloadavg()[0]
+        alone = run_plant_alone(plant_alone_s)
+        comp = composed_run(duration_s, workdir / f"composed-{i}")
+        pairs.append({"load_avg": round(load, 2), "plant_alone_rtf": round(alone["rtf"], 2),
+                      "plant_alone_cpu_us_per_tick": round(alone["cpu_us_per_tick"], 1),
+                      "composed_rtf": comp["rtf"], "composed_rtf_cpu": comp["rtf_cpu"],
+                      "composed_cpu_us_per_tick": round(comp["loop_cpu_s"] / comp["ticks"] * 1e6, 1),
+                      "vs_plant_alone": round(comp["rtf"] / max(alone["rtf"], 1e-9), 3),
+                      "rtf_with_recording": comp["rtf_with_recording"],
+                      "tick_phase_p50_us": {k: v.get("p50") for k, v in comp["tick_phase_us"].items()}})
+    return {"pairs": pairs, "duration_s": duration_s, "plant_alone_s": plant_alone_s}
+
+
+def composed_table(result: dict) -> str:
+    lines = [f"{'load':>6} {'plant alone':>12} {'composed':>9} {'ratio':>6} {'CPU us/tick':>12} "
+             f"{'CPU-based':>10} {'+recording':>11}"]
+    for p in result["pairs"]:
+        lines.append(f"{p['load_avg']:6.1f} {p['plant_alone_rtf']:11.1f}x {p['composed_rtf']:8.2f}x "
+                     f"{p['vs_plant_alone']:6.2f} {p['composed_cpu_us_per_tick']:12.0f} "
+                     f"{p['composed_rtf_cpu']:9.2f}x {p['rtf_with_recording']:10.2f}x")
+    return "\n".join(lines)
