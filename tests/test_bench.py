@@ -108,7 +108,8 @@ def test_composed_bench_pairs_plant_alone_with_composed(tmp_path) -> None:
     from musclenet.nodes.cli import main as cli_main
 
     out = tmp_path / "composed.json"
-    assert cli_main(["bench", "--composed", "1", "--quick", "--out", str(out), "--workdir", str(tmp_path)]) == 0
+    args = ["bench", "--composed", "1", "--quick", "--out", str(out), "--workdir", str(tmp_path)]
+    assert cli_main(args) == 0
     pair = json.loads(out.read_text())["pairs"][0]
     assert pair["plant_alone_rtf"] > 0 and pair["composed_rtf"] > 0 and pair["composed_cpu_us_per_tick"] > 0
     assert abs(pair["vs_plant_alone"] - pair["composed_rtf"] / pair["plant_alone_rtf"]) < 0.01
