@@ -163,3 +163,37 @@ def test_compose_honours_duration_and_refuses_what_it_cannot_use(tmp_path: Path,
     assert 0 < ticks < 300_000  # stopped long before the scenario's 600 s
     with np.load(tmp_path / "out" / "trace.npz") as trace:  # the scenario wrote what it saw
         assert len(trace["left_arm/seq"]) > 0
+
+
+def test_a_composed_run_preempted_past_the_deadline_misses_nothing(tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """A composed process that loses the CPU for longer than the plant's lockstep deadline in
+    the middle of a tick (a loaded machine, an idle-class worker) still takes every answer the
+    bus owes it: the deadline is checked against what has arrived, never before the bus ran
+    the handlers that answer (else it would count a miss the network run never has)."""
+    import time as time_mod
+
+    from musclenet.nodes.limb.node import Limb
+
+    scenario = write_scenario(tmp_path / "s.toml", "stall", 0.1,
+                              disturbance=[{"t": 0.02, "kind": "impact", "limb": "right_arm", "id": "hit"}])
+    step = Limb.step
+
+    def run(name: str) -> bytes:
+        with (tmp_path / f"{name}.log").open("w") as log:
+            cfg = _config(tmp_path / name, scenario)
+            result = run_composed(cfg, log)
+        text = (tmp_path / f"{name}.log").read_text()
+        assert result.exit_code == 0 and result.ticks == 50, text[-3000:]
+        assert '"deadline_misses": 0,' in text, text[-3000:]
+        return (tmp_path / name / "out" / "trace.npz").read_bytes()
+
+    plain = run("plain")
+
+    def stalled(self: Limb, rx) -> None:  # noqa: ANN001
+        if self.name == "left_arm" and rx.message.seq == 7:
+            time_mod.sleep(1.2)  # preempted inside tick 7's first answer; the deadline is 1 s
+        step(self, rx)
+
+    monkeypatch.setattr(Limb, "step", stalled)
+    assert run("stalled") == plain

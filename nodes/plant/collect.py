@@ -111,12 +111,19 @@ class Collection:
         self._poll_registry(seq, t)  # a controller that joined while nobody was owed owes this tick
         due = self._owed(seq)
         deadline = time.monotonic() + self.cfg.deadline_s
+        late_takes = 0
         while due and not self.rt.stop:
             self._beat()
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                self._missed(seq, t, due)
-                break
+                # Past the deadline, what is there already still counts: up to one take per
+                # answer owed, none waiting (in a composition a take runs the handlers the bus
+                # still owes: a process preempted for over deadline_s mid-tick misses nothing)
+                if late_takes > len(due):
+                    self._missed(seq, t, due)
+                    break
+                late_takes += 1
+                remaining = 0.0
             rx = self.answers.get(timeout=min(remaining, 0.05))
             ready = [] if rx is None else [rx]
             ready += self.answers.drain()
