@@ -13,16 +13,9 @@ from musclenet.protocol import codec
 from musclenet.protocol.messages import BodyPoses
 
 
-class _Publisher:
-    def __init__(self, sent: list[tuple[str, bytes]], key: str) -> None:
-        self.sent, self.key = sent, key
-
-    def put(self, payload: bytes) -> None:
-        self.sent.append((self.key, payload))
-
-
 class _Runtime:
-    """The two NodeRuntime calls ``Plant._publish_poses`` makes, recording what is put."""
+    """The two NodeRuntime calls ``Plant._publish_poses`` makes, recording what is published
+    (as the wire bytes)."""
 
     def __init__(self) -> None:
         self.sent: list[tuple[str, bytes]] = []
@@ -31,9 +24,9 @@ class _Runtime:
     def key(self, segment: str, stream: str) -> str:
         return f"musclenet/musashi/{segment}/{stream}"
 
-    def publisher(self, key: str, realtime: bool = False, drop: bool = False) -> Any:
+    def publish(self, key: str, msg: Any, realtime: bool = False, drop: bool = False) -> None:
         self.drop.append(drop)
-        return _Publisher(self.sent, key)
+        self.sent.append((key, codec.encode(msg)))
 
 
 def test_plant_publishes_the_drivers_body_poses_at_poses_hz() -> None:
