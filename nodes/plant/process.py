@@ -52,7 +52,6 @@ from musclenet.nodes.plant.tick_stats import (
 )
 from musclenet.plant.driver import Disturbance, Driver, DriverError, RobotDescription
 from musclenet.protocol import keys
-from musclenet.protocol.codec import encode
 from musclenet.protocol.messages import (
     BodyPoses,
     DisturbanceRequest,
@@ -306,9 +305,8 @@ class Plant(Collection):
             self._poses_every = 0
             return
         key = self.rt.key(keys.PLANT, keys.POSES)
-        self.rt.publisher(key, drop=True).put(encode(BodyPoses(
-            seq=seq, t=t, stamp_ns=time.time_ns(), bodies=poses.names,
-            pos=poses.pos.reshape(-1), quat=poses.quat.reshape(-1))))
+        self.rt.publish(key, BodyPoses(seq=seq, t=t, stamp_ns=time.time_ns(), bodies=poses.names,
+                                       pos=poses.pos.reshape(-1), quat=poses.quat.reshape(-1)), drop=True)
 
     # -- main loop --------------------------------------------------------------------------
     def run(self, announced: Callable[[], None] | None = None) -> int:
