@@ -145,6 +145,20 @@ def test_a_dead_worker_and_a_failing_call_are_told_apart() -> None:
     assert len(pool.pids) == 2 and not [pid for pid in pool.pids if alive(pid)]
 
 
+def test_a_failing_started_callback_returns_the_worker_to_the_pool() -> None:
+    pool = WorkerProcesses(1)
+
+    def refuse(_handle: object) -> None:
+        raise RuntimeError("not now")
+
+    try:
+        with pytest.raises(RuntimeError, match="not now"):
+            pool.call(int, ("1",), started=refuse)
+        assert pool.call(int, ("2",)) == 2 and len(pool.pids) == 1  # the same worker, not a new one
+    finally:
+        pool.close()
+
+
 def test_lasting_workers_serve_many_executes_and_end_with_their_block(tmp_path: Path,
                                                                       recorded: list[Recorded]) -> None:
     """A study's or a sweep's batches reuse one set of worker processes (no new start-up per

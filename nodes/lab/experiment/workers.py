@@ -55,6 +55,10 @@ class _Worker:
                 [sys.executable, "-m", __name__, str(job_r), str(reply_w), str(os.getpid())],
                 pass_fds=(job_r, reply_w), stdin=subprocess.DEVNULL, env=child_env(),
                 start_new_session=True)
+        except BaseException:  # no worker: our ends of its pipes are nobody's to close later
+            os.close(job_w)
+            os.close(reply_r)
+            raise
         finally:  # the worker's ends: held here too, a dead worker would never read as EOF
             os.close(job_r)
             os.close(reply_w)
@@ -116,7 +120,11 @@ class WorkerProcesses:
         worker = self._take()
         handle = _Handle(worker)
         if started is not None:
-            started(handle)
+            try:
+                started(handle)
+            except BaseException:  # the worker did nothing yet: back to the pool
+                self._give(worker)
+                raise
         try:
             worker.send(job)
             kind, value = worker.recv()
