@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import io
+import time
 from pathlib import Path
 
 from launch_helpers import write_launch
@@ -20,6 +21,40 @@ def launch(tmp_path: Path, text: str, **kw: object) -> tuple[LaunchResult, str]:
     out = io.StringIO()
     result = Supervisor(cfg, out=out, handle_signals=False, color=False, **kw).run()  # type: ignore[arg-type]
     return result, out.getvalue()
+
+
+class _StopOnLine(io.StringIO):
+    """The launcher's output, which asks the supervisor to stop once ``line`` was written.
+
+    A ``duration`` counts from the launch's start, so on a loaded machine it can end before a
+    child's Python has even started (seen: a SIGINT during interpreter start-up ended the child
+    with exit code 1 before it could install its handler). Stopping on the child's own "up"
+    line, printed after its handler is in place, makes the SIGINT come provably after it.
+    """
+
+    def __init__(self, line: str) -> None:
+        super().__init__()
+        self.line = line
+        self.supervisor: Supervisor | None = None
+        self.stopped_at: float | None = None
+
+    def write(self, text: str) -> int:
+        n = super().write(text)
+        if self.stopped_at is None and self.line in text and self.supervisor is not None:
+            self.stopped_at = time.monotonic()
+            self.supervisor.stop("the child is up")
+        return n
+
+
+def launch_until_up(tmp_path: Path, text: str, line: str) -> tuple[LaunchResult, str, float]:
+    """Launch ``text`` and stop it once the output shows ``line``; also returns the seconds from
+    that stop request to the end of ``run()``."""
+    cfg = LaunchConfig.from_file(write_launch(tmp_path, text))
+    out = _StopOnLine(line)
+    sup = out.supervisor = Supervisor(cfg, out=out, handle_signals=False, color=False)
+    result = sup.run()
+    assert out.stopped_at is not None, out.getvalue()
+    return result, out.getvalue(), time.monotonic() - out.stopped_at
 
 
 def proc(name: str, code: str, extra: str = "") -> str:
@@ -99,9 +134,11 @@ def test_duration_stops_everything_cleanly(tmp_path: Path) -> None:
 
 
 def test_default_keyboard_interrupt_counts_as_clean_stop(tmp_path: Path) -> None:
-    result, _ = launch(tmp_path, proc("plain", "import time; print('up', flush=True); time.sleep(60)",
-                                      'wait_ready = "up"'), duration=0.3)
-    assert result.exit_code == 0, result.reason
+    # the SIGINT comes after the child printed "up": its default handler raises KeyboardInterrupt
+    result, out, _ = launch_until_up(
+        tmp_path, proc("plain", "import time; print('up', flush=True); time.sleep(60)"), "plain  | up")
+    assert result.exit_code == 0, result.reason + "\n" + out
+    assert result.processes[0].returncode == -2  # Python re-raises an uncaught SIGINT on itself
 
 
 def test_wait_ready_holds_back_the_next_process(tmp_path: Path) -> None:
@@ -126,12 +163,12 @@ def test_ready_timeout_fails(tmp_path: Path) -> None:
 def test_sigint_ignoring_child_is_killed_after_grace(tmp_path: Path) -> None:
     stubborn = "import signal, time\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\n" \
                "print('up', flush=True)\ntime.sleep(60)"
-    text = "[launch]\ngrace_period = 0.5\n" + proc("stubborn", stubborn, 'wait_ready = "up"')
-    result, out = launch(tmp_path, text, duration=0.2)
+    text = "[launch]\ngrace_period = 0.5\n" + proc("stubborn", stubborn)
+    result, out, after_stop = launch_until_up(tmp_path, text, "stubborn | up")
     r = result.processes[0]
-    assert r.killed and r.returncode == -9
+    assert r.killed and r.returncode == -9, out
     assert result.exit_code == 1 and "grace" in result.reason
-    assert 0.7 <= result.elapsed < 3  # 0.2 s run + 0.5 s grace
+    assert 0.5 <= after_stop < 2.5, out  # killed once the 0.5 s grace has passed, not much later
 
 
 def test_missing_program_is_reported(tmp_path: Path) -> None:
