@@ -331,6 +331,10 @@ class LocalTransport:
     def get(self, key_expr: str, timeout: float) -> list[bytes]:
         return self.bus.get(key_expr)
 
+    def flush(self, key_expr: str, timeout: float) -> int:
+        """Nothing to wait for: a put reaches every receiver at once."""
+        return 0
+
     def close(self) -> None:
         for handle in reversed(self._handles):
             handle.undeclare()

@@ -35,6 +35,10 @@ from musclenet.protocol.session import NetworkOptions, open_session
 #: The GIL hand-off interval for node processes: Zenoh delivers samples on its own threads,
 #: and CPython's default 5 ms switch interval would add up to 5 ms to every hand-off.
 SWITCH_INTERVAL_S = 0.0002
+#: how long a closing node waits for the others to take what it sent (``NodeRuntime.flush``):
+#: a peer that answers nothing by then is frozen or starved, and Zenoh's close would wait for
+#: it too; below the launcher's 5 s grace period, with room for the rest of the stop
+FLUSH_TIMEOUT_S = 3.0
 
 __all__ = ["MSGPACK", "NodeRuntime", "StopFlag", "SWITCH_INTERVAL_S"]
 
@@ -149,9 +153,11 @@ class NodeRuntime:
             time.sleep(GOODBYE_S)
 
     def close(self) -> None:
-        """Undeclare everything and close the session (idempotent)."""
+        """Deliver what was sent (``flush``), undeclare everything and close the session
+        (idempotent)."""
         if self.transport is None:
             return
+        self.flush()
         transport, self.transport, self.session = self.transport, None, None
         try:
             if self._token is not None:
@@ -164,6 +170,18 @@ class NodeRuntime:
                 pub.undeclare()
         finally:
             transport.close()
+
+    def flush(self, timeout: float = FLUSH_TIMEOUT_S) -> int:
+        """Wait (at most ``timeout`` s) until every other node of this robot has received what
+        this one sent, by asking their ``info`` (``Transport.flush``); returns how many
+        answered. A session's close would drop what is still queued for a peer that is not
+        reading: an observer starved of CPU lost the end of a run that way."""
+        if self.transport is None:
+            return 0
+        try:
+            return self.transport.flush(f"{self.opts.root}/{self.opts.robot}/*/{keys.INFO}", timeout)
+        except zenoh.ZError:
+            return 0  # the session is already closing: nothing more can be delivered
 
     # -- helpers ----------------------------------------------------------------------------
     def key(self, segment: str, stream: str) -> str:

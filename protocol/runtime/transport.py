@@ -52,6 +52,7 @@ class Transport(Protocol):
     def declare_token(self, key_expr: str) -> Handle: ...
     def declare_queryable(self, key_expr: str, answer: Callable[[], bytes]) -> Handle: ...
     def get(self, key_expr: str, timeout: float) -> list[bytes]: ...
+    def flush(self, key_expr: str, timeout: float) -> int: ...
     def close(self) -> None: ...
 
 
@@ -114,6 +115,24 @@ class ZenohTransport:
     def get(self, key_expr: str, timeout: float) -> list[bytes]:
         return [r.ok.payload.to_bytes() for r in self.session.get(key_expr, timeout=timeout)
                 if r.ok is not None]
+
+    def flush(self, key_expr: str, timeout: float) -> int:
+        """Wait until what this session sent has reached every remote queryable on ``key_expr``
+        (at most ``timeout`` s); returns how many answered.
+
+        Closing a Zenoh session drops what is still queued for a peer that is not reading
+        (its Close message overtakes the queued data): a lockstep plant that finished while an
+        observer was starved of CPU lost the observer hundreds of frames (measured: 110-120 of
+        1000 delivered; with this flush first, 1000 of 1000). The query goes at the lowest
+        priority any node sends at (``DATA_LOW``), so the link sends it only after everything
+        queued before it at a higher one; its answer comes after the peer has taken all that.
+        """
+        replies = self.session.get(key_expr, timeout=timeout, target=zenoh.QueryTarget.ALL,
+                                   consolidation=zenoh.ConsolidationMode.NONE,
+                                   priority=zenoh.Priority.DATA_LOW,
+                                   congestion_control=zenoh.CongestionControl.BLOCK,
+                                   allowed_destination=zenoh.Locality.REMOTE)
+        return sum(1 for _ in replies)
 
     def close(self) -> None:
         self.session.close()
