@@ -90,11 +90,18 @@ def test_quick_bench_writes_the_documented_json(tmp_path) -> None:
     assert r["composed_rtf"] > 0 and r["composed"]["ticks"] == round(r["meta"]["lockstep_s"] * 500)
     assert r["composed"]["deadline_misses"] == 0
     rec = r["recorder"]
-    assert rec["drops"] == 0
+    assert rec["drops"] == rec["lockstep"]["drops"] + rec["realtime"]["drops"]
+    assert rec["lockstep"]["drops"] == 0, rec["lockstep"]  # every stream BLOCK: nothing may be lost
     for run in ("lockstep", "realtime"):
         assert rec[run]["streams"], run
         for key, counts in rec[run]["streams"].items():
-            assert counts["received"] == counts["published"], (run, key, counts)
+            if run == "realtime" and key.endswith("/sensors"):
+                # a realtime plant's frames are congestion DROP (docs/protocol.md §3.1): a
+                # recorder starved of CPU (it runs SCHED_IDLE) may lose some under load; how
+                # many is the bench's figure to report, not this test's to assert
+                assert 0 < counts["received"] <= counts["published"], (run, key, counts)
+            else:  # BLOCK streams, and since NodeRuntime.close flushes, their ends too
+                assert counts["received"] == counts["published"], (run, key, counts)
         assert 0 <= rec[run]["cpu_share"] <= 2.0
     assert r["scaling"] and {"limbs", "muscles", "lockstep_ticks_per_s", "reflex_latency_p99_us"} <= set(
         r["scaling"][0])
