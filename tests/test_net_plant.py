@@ -133,13 +133,20 @@ def test_plant_gate_rejects_bad_commands_and_slew_limits(tmp_path) -> None:  # n
         pub.put(encode(command(target)))
         wait_until(lambda: np.array_equal(frames_of(sensors, "left_arm")[-1].ref_length, target), 5,
                    "the applied reference to reach the target")
-        frames = [m for t, _, m in sensors.items if t > t_sent and isinstance(m, SensorFrame)]
-        steps = [b.ref_length - a.ref_length for a, b in zip(frames, frames[1:], strict=False)
-                 if b.seq == a.seq + 1]
-        steps = np.asarray(steps)
+        frames = sorted((m for t, _, m in sensors.items if t > t_sent and isinstance(m, SensorFrame)),
+                        key=lambda m: m.seq)
+        # per tick between received frames: a realtime plant's frames are congestion DROP, so
+        # under load some never reach this session, and a pair may be several ticks apart
+        steps = np.asarray([(b.ref_length - a.ref_length) / (b.seq - a.seq)
+                            for a, b in zip(frames, frames[1:], strict=False) if b.seq > a.seq])
         assert steps.max() <= MAX_STEP + 1e-12 and steps.min() >= -1e-12
         assert np.isclose(steps.max(), MAX_STEP, rtol=1e-6)  # the limiter was what held it back
-        assert (steps > 1e-12).any(axis=1).sum() >= 0.005 / MAX_STEP - 1
+        # the ramp took at least 5 mm / MAX_STEP ticks: from the last frame still at `good` to
+        # the first at the target (a lost frame at either end only makes the span longer)
+        every = frames_of(sensors, "left_arm")
+        there = min(m.seq for m in every if np.array_equal(m.ref_length, target))
+        still = max(m.seq for m in every if m.seq < there and np.array_equal(m.ref_length, good))
+        assert there - still >= 0.005 / MAX_STEP, (still, there)
         assert plant.stop() == 0
     summary = summary_of(plant.output)
     assert summary["rejected_commands"] == 3  # shape, range, limb (NaN fails decoding; leg: no limb)
