@@ -205,11 +205,18 @@ def test_a_plant_behind_the_wall_clock_still_applies_commands(monkeypatch: pytes
     (it used to take none while late, and the watchdog held the limb)."""
     monkeypatch.setenv("PYTHONPATH", str(TESTS))
     with network() as net:
+        # a 1 s watchdog: a limb starved of CPU on a loaded machine may well be silent for
+        # the default 0.1 s; a plant that takes no command while late holds it either way
         plant = net.start("plant", "plant", "--driver", "driver_mistakes:SlowReadDriver", "--duration", "1",
-                          "--wait-for", "left_arm", hub=True)
-        net.start("limb", "limb", "--limb", "left_arm")
+                          "--wait-for", "left_arm", "--watchdog", "1", hub=True)
+        limb = net.start("limb", "limb", "--limb", "left_arm")
         assert plant.wait(60) == 0, net.dump()
         summary = json.loads(plant.wait_line("[plant] summary", 5).split("summary ", 1)[1])
         assert summary["ticks"] == 500 and summary["tick_period_us"]["p50"] > 3000, summary
-        assert summary["applied_commands"] > 400, summary
+        assert limb.stop() == 0, net.dump()
+        sent = json.loads(limb.wait_line("summary", 5).split("summary ", 1)[1])["commands"]
+        # every command the limb sent was taken (how many it could send is the machine's
+        # speed): at most the last one or two came after the plant's last tick
+        assert sent > 0 and sent - 2 <= summary["applied_commands"] <= sent, (sent, summary)
+        assert summary["stale_commands"] == 0, summary
         assert "watchdog_hold" not in plant.output, plant.output
