@@ -138,11 +138,13 @@ def test_robot_name_mismatch_wrong_limb_and_watchdog_are_explained(monkeypatch: 
         line = plant.wait_line("[plant] warning", 60)
         assert "calls its robot 'myrobot', but it is served as 'musashi'" in line, line
 
-        def probe(*args: str) -> subprocess.CompletedProcess[str]:
-            return subprocess.run([*CLI, "conformance", "--connect", net.hub, "--wait", "2", *args],
+        def probe(*args: str, wait: float = 20.0) -> subprocess.CompletedProcess[str]:
+            # the wait for the plant's info is not what is tested: a loaded machine may take
+            # seconds to answer; only the probe aimed at a robot nobody serves waits it out
+            return subprocess.run([*CLI, "conformance", "--connect", net.hub, "--wait", str(wait), *args],
                                   capture_output=True, text=True, timeout=90)
 
-        aimed = probe("--robot", "myrobot")
+        aimed = probe("--robot", "myrobot", wait=2.0)
         assert aimed.returncode == 1, aimed.stdout
         assert "no reply on musclenet/myrobot/plant/info" in aimed.stdout
         advice = ("but a plant answers under robot 'musashi' (musclenet/musashi/plant/info): "
