@@ -12,9 +12,13 @@ from musclenet.nodes.lab.bench.soak import soak, soak_table
 
 
 def test_a_short_soak_keeps_time_bounded_memory_and_stops_cleanly(tmp_path: Path) -> None:
-    r = soak(15.0, burners=1, workdir=tmp_path, log=lambda _s: None)
+    # a 30 s grace for the stop: the recorder (SCHED_IDLE) falls behind on a loaded machine
+    # and must take its backlog before it finishes its file (seen: 400 MB of it in 15 s at
+    # load ~25, killed after the 10 s grace); every process must still exit 0 on its own
+    r = soak(15.0, burners=1, workdir=tmp_path, log=lambda _s: None, stop_grace_s=30.0)
     text = soak_table(r)
     assert r["clean_stop"], text
+    print(f"soak stop took {r['stop_s']} s")  # the bench reports it; here only the clean exit
     assert r["stalls"] == 0, text
     assert r["tick_ratio"] > 0.95, text  # the realtime plant kept its clock
     assert r["disturbances_applied"] == r["impacts_sent"] > 0, text

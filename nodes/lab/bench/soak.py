@@ -81,9 +81,10 @@ def _count_events(lines: list[str]) -> dict[str, int]:
 
 
 def soak(seconds: float, burners: int, workdir: Path, impact_every_s: float = 1.7,
-         recorder: bool = True, log=print) -> dict:
+         recorder: bool = True, log=print, stop_grace_s: float = STOP_GRACE_S) -> dict:
     """Run the soak (see the module docstring); returns the report. Each process's output
-    goes to ``workdir/NAME.log``."""
+    goes to ``workdir/NAME.log``; a process still running ``stop_grace_s`` after the SIGINT is
+    killed (and the stop is not clean)."""
     workdir.mkdir(parents=True, exist_ok=True)
     hub = f"tcp/127.0.0.1:{free_port()}"
     peer = ["--listen", "tcp/127.0.0.1:0", "--connect", hub]
@@ -124,7 +125,7 @@ def soak(seconds: float, burners: int, workdir: Path, impact_every_s: float = 1.
         killed = []
         for p in procs:
             try:
-                p.popen.wait(timeout=max(0.1, t_stop + STOP_GRACE_S - time.monotonic()))
+                p.popen.wait(timeout=max(0.1, t_stop + stop_grace_s - time.monotonic()))
             except subprocess.TimeoutExpired:
                 killed.append(p.name)
                 p.popen.kill()
