@@ -119,8 +119,9 @@ def test_runtime_params_applied_at_their_tick_and_bad_ones_refused(fake: FakePla
     for field, value in (("dl_stretch", -0.01), ("dt_loose", 0.0), ("c_prime", 0.0), ("c_prime", -3.0)):
         fake.params_pub.put(raw_from(ReflexParams(limb="left_arm", apply_seq=12), **{field: value}))
         refused += 1
+        # 20 s: how soon the event comes is not what is tested (5 s ran out once at load ~25)
         fake.events.wait_for(lambda e, field=field: isinstance(e, NodeEvent) and
-                             e.kind == "params_refused" and field in e.text, 5,
+                             e.kind == "params_refused" and field in e.text, 20,
                              f"params_refused for {field}={value}")
     for seq in range(10, 16):
         fake.step(seq)
