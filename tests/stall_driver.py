@@ -33,6 +33,9 @@ class StallDriver(MockDriver):
             if math.isinf(self.stall_s):
                 threading.Event().wait()  # never returns: only the loop monitor can end this
             time.sleep(self.stall_s)
+            # for the tests to wait on: the plant's tick_overrun event is at most one a second,
+            # so on a loaded machine an earlier late tick can take the stall's report
+            print(f"[stall_driver] stalled {self.stall_s:g} s at t={t:.3f}", flush=True)
         return super().write(t, dt, commands)
 
 

@@ -108,7 +108,7 @@ def test_the_plants_own_stall_does_not_hold_a_healthy_limb() -> None:
                          "tcp/127.0.0.1:0", "--connect", f"tcp/127.0.0.1:{port}"])
     try:
         plant.wait_line("[plant] running", 30)
-        plant.wait_line("tick_overrun: tick 500 took", 15)  # the 0.6 s stall, 3x the watchdog
+        plant.wait_line("[stall_driver] stalled 0.6 s", 15)  # at tick 500: 3x the watchdog
         time.sleep(0.3)  # the watchdog had its chance to fire on the ticks after it
         assert "watchdog_hold" not in plant.output, plant.output
     finally:
