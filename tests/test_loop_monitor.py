@@ -102,13 +102,15 @@ def _plant(*sets: str, clock: str = "realtime", port: int = 0, extra: tuple[str,
 def test_the_plants_own_stall_does_not_hold_a_healthy_limb() -> None:
     """The watchdog counts a limb's silence from the first frame after its last command."""
     port = free_port()
-    plant = _plant("stall_at=1.0", "stall_s=0.6", port=port, extra=("--wait-for", "left_arm",
-                                                                   "--watchdog", "0.2"))
+    # watchdog 0.3 s, stall 0.9 s (3x, under the monitor's 1 s): a limb starved on a loaded
+    # machine may well be silent for 0.2 s on its own (docs/reliability.md, the soak)
+    plant = _plant("stall_at=1.0", "stall_s=0.9", port=port, extra=("--wait-for", "left_arm",
+                                                                   "--watchdog", "0.3"))
     limb = Proc("limb", [PY, "-m", "musclenet.nodes.cli", "limb", "--limb", "left_arm", "--listen",
                          "tcp/127.0.0.1:0", "--connect", f"tcp/127.0.0.1:{port}"])
     try:
         plant.wait_line("[plant] running", 30)
-        plant.wait_line("[stall_driver] stalled 0.6 s", 15)  # at tick 500: 3x the watchdog
+        plant.wait_line("[stall_driver] stalled 0.9 s", 15)  # at tick 500: 3x the watchdog
         time.sleep(0.3)  # the watchdog had its chance to fire on the ticks after it
         assert "watchdog_hold" not in plant.output, plant.output
     finally:
