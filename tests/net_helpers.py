@@ -300,7 +300,10 @@ def run_scenario(tmp: Path, scenario: Path, *, duration: float, limbs: tuple[str
         net.start("posture", "posture", *(a for lb in limbs for a in ("--limb", lb)), *posture_args)
         if on_net is not None:
             on_net(net)
-        scen = net.start("scenario", "scenario", str(scenario), "--out", str(out))
+        # the trace at normal priority: a SCHED_IDLE observer gets no CPU at all while other
+        # work keeps both cores busy, and one starved past the plant's close flush (3 s) loses
+        # the run's end (docs/reliability.md); how an observer steps aside is not tested here
+        scen = net.start("scenario", "scenario", str(scenario), "--out", str(out), "--nice", "0")
         assert scen.wait(timeout) == 0, net.dump()
         assert plant.wait(timeout) == 0, net.dump()
         plant_out = plant.output
