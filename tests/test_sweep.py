@@ -15,7 +15,7 @@ from musclenet.nodes.lab import runner_choice
 from musclenet.nodes.lab.experiment.cli import LimbOutcome
 from musclenet.nodes.lab.experiment.defs import EXPERIMENTS
 from musclenet.nodes.lab.sweep import cli as sweep_cli
-from musclenet.nodes.lab.sweep.band import band_row
+from musclenet.nodes.lab.sweep.band import OUTCOMES, band_row, outcome
 from musclenet.nodes.lab.sweep.grid import apply, parse_grid, parse_values, points
 from musclenet.nodes.lab.sweep.sweeper import Sweep
 
@@ -129,6 +129,7 @@ def test_the_map_holds_the_fraction_of_runs_where_each_claim_holds(tmp_path: Pat
     assert means["reflex.limit_reached"] == 0.5
     for claim in doc["claims"]:
         assert (tmp_path / f"claim_{claim}.png").stat().st_size > 0
+    assert (tmp_path / "band.png").stat().st_size > 0
     # The reflex saved the joint in only half the runs anywhere: no protected band.
     assert [b["protected"] for b in doc["band"]] == [[], []]
     assert {b["elastic_k"]: b["F_none"] for b in doc["band"]} == {400.0: 60.0, 1600.0: 60.0}
@@ -193,6 +194,19 @@ def test_the_protected_band_of_impact_force() -> None:
     assert none == {"F_none": None, "F_trig": None, "F_max": None, "protected": []}
 
 
+def test_each_protective_point_has_one_outcome() -> None:
+    def m(none: float, fired: float, reflex: float) -> dict[str, float]:
+        return {"none.limit_reached": none, "reflex.fired": fired, "reflex.limit_reached": reflex}
+
+    named = {OUTCOMES[outcome(x)] for x in [None]} | {OUTCOMES[outcome({"none.limit_reached": 1.0})]}
+    assert named == {"not run"}
+    assert OUTCOMES[outcome(m(0.25, 0, 0))] == "limit not reached"
+    assert OUTCOMES[outcome(m(1, 0.25, 1))] == "reached, reflex silent"
+    assert OUTCOMES[outcome(m(1, 0.75, 0.75))] == "reached, reflex fired too late"
+    assert OUTCOMES[outcome(m(0.75, 1, 0.25))] == "protected"
+    assert OUTCOMES[outcome(m(0, 1, 1))] == "reached only with the reflex"
+
+
 def test_one_axis_gives_a_line_and_a_progress_bar(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     parser = argparse.ArgumentParser()
     sweep_cli.add_arguments(parser)
@@ -207,3 +221,4 @@ def test_one_axis_gives_a_line_and_a_progress_bar(tmp_path: Path, capsys: pytest
     assert [r["point"] for r in doc["points"]] == [{"impact_force": f} for f in (60.0, 100.0, 140.0)]
     assert (tmp_path / "claim_protective.limit_never_with_reflex.png").stat().st_size > 0
     assert [b["F_none"] for b in doc["band"]] == [60.0]
+    assert (tmp_path / "band.png").stat().st_size > 0  # one axis: one row of outcomes

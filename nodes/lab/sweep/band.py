@@ -63,3 +63,23 @@ def protective_band(doc: dict[str, Any]) -> list[dict[str, Any]] | None:
         entry = band_row([f for f, _ in line], [m for _, m in line])
         out.append({**({other["key"]: at} if other else {}), **entry})
     return out
+
+
+#: What a protective grid point shows, by majority vote (``outcome``), in the band figure's order.
+OUTCOMES = ("not run", "limit not reached", "reached, reflex silent", "reached, reflex fired too late",
+            "protected", "reached only with the reflex")
+
+
+def outcome(metrics: dict[str, float] | None) -> int:
+    """The index in ``OUTCOMES`` of one protective point, from the same majority votes as
+    ``band_row`` (no run or a missing metric: "not run")."""
+    keys = ("none.limit_reached", "reflex.limit_reached")
+    if metrics is None or any(k not in metrics for k in keys):
+        return 0
+    reach, reflex_reach = (metrics[k] > 0.5 for k in keys)
+    fired = metrics.get("reflex.fired", 0.0) > 0.5
+    if not reach:
+        return 5 if reflex_reach else 1
+    if not reflex_reach:
+        return 4
+    return 3 if fired else 2

@@ -1,5 +1,7 @@
 """A robustness map's figures: per claim, the fraction of (seed, arm) runs where it holds over
-the swept axes — a heatmap over two axes, a line over one — with the default value marked."""
+the swept axes — a heatmap over two axes, a line over one — with the default value marked;
+for a protective map with an ``impact_force`` axis also ``band.png``, each point's outcome
+(``band.outcome``) over the forces."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from musclenet.nodes.lab.sweep.band import FORCE, OUTCOMES, outcome
 from musclenet.nodes.lab.sweep.mapping import claim_grid
 
 
@@ -75,11 +78,57 @@ def plot_claim(doc: dict[str, Any], claim: str, path: Path) -> None:
     plt.close(fig)
 
 
+def plot_band(doc: dict[str, Any], path: Path) -> None:
+    """The protected band's figure into ``path`` (PNG): forces across, the other axis (if any)
+    up, each cell coloured by its outcome; the default marked as in ``plot_claim``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+
+    axes = doc["axes"]
+    i_force = [a["key"] for a in axes].index(FORCE)
+    shape = tuple(len(a["values"]) for a in axes)
+    grid = np.zeros(shape, dtype=int)
+    for flat, row in enumerate(doc["points"]):
+        grid[np.unravel_index(flat, shape)] = outcome(row["metrics"])
+    if len(axes) == 1:
+        grid = grid[:, None]
+    elif i_force == 1:
+        grid = grid.T
+    colours = ["white", "#d9d9d9", "#d7301f", "#fc8d59", "#1a9850", "#6a3d9a"]
+    fig, ax = plt.subplots(figsize=(6.4, 3.2 + 0.25 * grid.shape[1]))
+    ax.imshow(grid.T, origin="lower", cmap=ListedColormap(colours), vmin=-0.5, vmax=len(OUTCOMES) - 0.5,
+              aspect="auto")
+    force = axes[i_force]
+    ax.set_xticks(range(grid.shape[0]), _ticks(force["values"]), fontsize=7, rotation=45)
+    ax.set_xlabel(_label(force), fontsize=8)
+    other = axes[1 - i_force] if len(axes) == 2 else None
+    if other is not None:
+        ax.set_yticks(range(grid.shape[1]), _ticks(other["values"]), fontsize=7)
+        ax.set_ylabel(_label(other), fontsize=8)
+    else:
+        ax.set_yticks([])
+    runs = max((row["runs"] for row in doc["points"]), default=0)
+    ax.set_title(f"protected band of impact force: each point's outcome (majority of {runs} runs)",
+                 fontsize=9)
+    handles = [plt.Rectangle((0, 0), 1, 1, fc=c, ec="k", lw=0.5) for c in colours]
+    ax.legend(handles, OUTCOMES, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.3), ncol=3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
 def plot_all(doc: dict[str, Any], out: Path) -> list[Path]:
-    """Every claim of the map's experiment: ``out/claim_<id>.png``."""
+    """Every claim of the map's experiment: ``out/claim_<id>.png``; and ``out/band.png`` when
+    the map has a protected band."""
     paths = []
     for claim in doc["claims"]:
         path = out / f"claim_{claim}.png"
         plot_claim(doc, claim, path)
         paths.append(path)
+    if doc.get("band") is not None:
+        plot_band(doc, out / "band.png")
+        paths.append(out / "band.png")
     return paths
