@@ -74,8 +74,8 @@ def main(argv: list[str]) -> None:
     print("point | seed arm | impact | t_limit ms | w_peak rad/s | t_trig ms | df N | add10 N | add20 N "
           "| t_limit_reflex ms")
     for p in doc["points"]:
-        if any(abs(float(p["point"][k]) - float(v)) > 1e-12 for k, v in want.items()):
-            continue
+        if p["metrics"] is None or any(abs(float(p["point"][k]) - float(v)) > 1e-12 for k, v in want.items()):
+            continue  # not run (an interrupted point's folder may hold part of its runs), or filtered out
         label = " ".join(f"{k}={v:g}" for k, v in p["point"].items())
         for none in sorted((out / "points" / f"p{p['index']:04d}").glob("s*/*/protective/none")):
             arm = none.parent.parent.name
