@@ -90,11 +90,18 @@ def test_quick_bench_writes_the_documented_json(tmp_path) -> None:
     assert r["composed_rtf"] > 0 and r["composed"]["ticks"] == round(r["meta"]["lockstep_s"] * 500)
     assert r["composed"]["deadline_misses"] == 0
     rec = r["recorder"]
-    assert rec["drops"] == 0
+    assert rec["drops"] == rec["lockstep"]["drops"] + rec["realtime"]["drops"]
+    assert rec["lockstep"]["drops"] == 0, rec["lockstep"]  # every stream BLOCK: nothing may be lost
     for run in ("lockstep", "realtime"):
         assert rec[run]["streams"], run
         for key, counts in rec[run]["streams"].items():
-            assert counts["received"] == counts["published"], (run, key, counts)
+            if run == "realtime" and key.endswith("/sensors"):
+                # a realtime plant's frames are congestion DROP (docs/protocol.md §3.1): a
+                # recorder starved of CPU (it runs SCHED_IDLE) may lose some under load; how
+                # many is the bench's figure to report, not this test's to assert
+                assert 0 < counts["received"] <= counts["published"], (run, key, counts)
+            else:  # BLOCK streams, and since NodeRuntime.close flushes, their ends too
+                assert counts["received"] == counts["published"], (run, key, counts)
         assert 0 <= rec[run]["cpu_share"] <= 2.0
     assert r["scaling"] and {"limbs", "muscles", "lockstep_ticks_per_s", "reflex_latency_p99_us"} <= set(
         r["scaling"][0])
@@ -102,3 +109,16 @@ def test_quick_bench_writes_the_documented_json(tmp_path) -> None:
     assert m["cores"] >= 1 and m["versions"]["eclipse-zenoh"]
     assert not _finite_numbers({k: v for k, v in r.items() if k != "meta"})
     assert "reflex latency" in proc.stdout
+
+
+def test_composed_bench_pairs_plant_alone_with_composed(tmp_path) -> None:
+    from musclenet.nodes.cli import main as cli_main
+
+    out = tmp_path / "composed.json"
+    args = ["bench", "--composed", "1", "--quick", "--out", str(out), "--workdir", str(tmp_path)]
+    assert cli_main(args) == 0
+    pair = json.loads(out.read_text())["pairs"][0]
+    assert pair["plant_alone_rtf"] > 0 and pair["composed_rtf"] > 0 and pair["composed_cpu_us_per_tick"] > 0
+    assert abs(pair["vs_plant_alone"] - pair["composed_rtf"] / pair["plant_alone_rtf"]) < 0.01
+    assert set(pair["tick_phase_p50_us"]) == {"publish", "collect", "step"}
+    assert cli_main(["bench", "--composed", "0", "--out", str(out)]) == 2

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 from net_helpers import PY, Proc, free_port
 
+from musclenet.nodes.plant.tick_stats import OverrunReports
 from musclenet.protocol.runtime.loop_monitor import EXIT_STUCK, LoopMonitor
 
 TESTS = Path(__file__).resolve().parent
@@ -102,13 +103,15 @@ def _plant(*sets: str, clock: str = "realtime", port: int = 0, extra: tuple[str,
 def test_the_plants_own_stall_does_not_hold_a_healthy_limb() -> None:
     """The watchdog counts a limb's silence from the first frame after its last command."""
     port = free_port()
-    plant = _plant("stall_at=1.0", "stall_s=0.6", port=port, extra=("--wait-for", "left_arm",
-                                                                   "--watchdog", "0.2"))
+    # watchdog 0.3 s, stall 0.9 s (3x, under the monitor's 1 s): a limb starved on a loaded
+    # machine may well be silent for 0.2 s on its own (docs/reliability.md, the soak)
+    plant = _plant("stall_at=1.0", "stall_s=0.9", port=port, extra=("--wait-for", "left_arm",
+                                                                   "--watchdog", "0.3"))
     limb = Proc("limb", [PY, "-m", "musclenet.nodes.cli", "limb", "--limb", "left_arm", "--listen",
                          "tcp/127.0.0.1:0", "--connect", f"tcp/127.0.0.1:{port}"])
     try:
         plant.wait_line("[plant] running", 30)
-        plant.wait_line("tick_overrun: tick 500 took", 15)  # the 0.6 s stall, 3x the watchdog
+        plant.wait_line("[stall_driver] stalled 0.9 s", 15)  # at tick 500: 3x the watchdog
         time.sleep(0.3)  # the watchdog had its chance to fire on the ticks after it
         assert "watchdog_hold" not in plant.output, plant.output
     finally:
@@ -179,3 +182,12 @@ def test_frames_report_what_the_driver_applied_not_what_the_plant_sent() -> None
                        for v in frames[-1].ref_length), frames[-1].ref_length
     finally:
         plant.stop()
+
+
+def test_an_overrun_longer_than_any_reported_is_never_rate_limited() -> None:
+    reports = OverrunReports(interval=1.0)
+    assert reports.should_report(10.0, 0.031)
+    assert not reports.should_report(10.01, 0.025)  # within the second and not the worst
+    assert reports.should_report(10.02, 0.6)  # the 0.6 s stall right after: still an event
+    assert not reports.should_report(10.7, 0.5)
+    assert reports.should_report(11.1, 0.022)  # a second after the last event

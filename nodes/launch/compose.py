@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import gc
 import importlib
 import signal
 import sys
@@ -109,6 +110,8 @@ class Composition:
     def _runtime(self, rt: NodeRuntime) -> NodeRuntime:
         rt.__enter__()
         self.runtimes.append(rt)
+        if self.reason:  # stopped before this node existed
+            rt.stop.set()
         return rt
 
     def _scenario_duration(self) -> float:
@@ -145,6 +148,7 @@ class Composition:
             for limb in self.limbs:
                 print(f"[limb/{limb.name}] summary {limb.summary()}", flush=True)
         finally:
+            gc.unfreeze()  # this run's objects can be collected again
             for node_rt in reversed(self.runtimes):
                 with contextlib.suppress(Exception):
                     node_rt.__exit__(None, None, None)
@@ -169,6 +173,10 @@ class Composition:
                 failed.append(f"{proc.name}: {why}")
                 self.stop(f"{proc.name} could not start")
                 return
+        # Everything built so far (MuJoCo, the nodes, the modules: ~10^5 objects) lives as
+        # long as the run: out of the cyclic GC's full collections, one of which took ~0.2 s
+        # of a 4 s run's tick loop (docs/performance.md). ``run`` unfreezes at the end.
+        gc.freeze()
 
     def _start(self, proc: ProcessConfig, args: argparse.Namespace) -> str:
         """Start one node on the bus; "" when up, else why not."""
@@ -274,13 +282,34 @@ def run_composed(config: LaunchConfig, log: TextIO | None = None,
             signal.signal(sig, handler)
 
 
-def main_compose(config: LaunchConfig) -> int:
-    """``musclenet launch FILE --compose``: run it, say how it went; the exit code."""
+def main_compose(config: LaunchConfig, duration: float | None = None, dry_run: bool = False) -> int:
+    """``musclenet launch FILE --compose``: run it, say how it went; the exit code.
+
+    ``duration`` (else the file's ``[launch].duration``): stop after this many wall seconds,
+    as the supervisor does; ``dry_run``: only check that the file can be composed."""
+    duration = duration if duration is not None else config.duration
+    timers: list[threading.Timer] = []
+
+    def arm(comp: Composition) -> None:
+        if duration is not None:
+            timer = threading.Timer(duration, comp.stop, (f"duration of {duration:g} s reached",))
+            timer.daemon = True
+            timers.append(timer)
+            timer.start()
+
     try:
-        result = run_composed(config)
+        if dry_run:
+            comp = Composition(config)
+            for proc, _ in comp.parsed:
+                print(f"{proc.name}: musclenet {proc.command} {' '.join(proc.args)} (composed)".rstrip())
+            return 0
+        result = run_composed(config, started=arm)
     except ComposeError as exc:
         print(f"musclenet launch: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        for timer in timers:
+            timer.cancel()
     rtf = result.ticks / max(result.loop_wall_s, 1e-9)
     print(f"launch: composed run {result.reason}: {result.ticks} ticks in {result.loop_wall_s:.2f} s "
           f"of tick loop ({rtf:.0f} ticks/s), {result.wall_s:.2f} s in all", flush=True)

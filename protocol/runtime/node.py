@@ -27,7 +27,7 @@ from musclenet.protocol.codec import decode, encode
 from musclenet.protocol.errors import ProtocolError
 from musclenet.protocol.messages import Message, NodeEvent, NodeInfo, NodeStatus
 from musclenet.protocol.runtime.goodbye import GOODBYE, GOODBYE_S
-from musclenet.protocol.runtime.inbox import ChannelInbox, Inbox, Received
+from musclenet.protocol.runtime.inbox import ChannelInbox, Delivered, Inbox, Received
 from musclenet.protocol.runtime.stop_signals import on_stop_signal
 from musclenet.protocol.runtime.transport import MSGPACK, Handle, Publisher, Transport, ZenohTransport
 from musclenet.protocol.session import NetworkOptions, open_session
@@ -35,6 +35,10 @@ from musclenet.protocol.session import NetworkOptions, open_session
 #: The GIL hand-off interval for node processes: Zenoh delivers samples on its own threads,
 #: and CPython's default 5 ms switch interval would add up to 5 ms to every hand-off.
 SWITCH_INTERVAL_S = 0.0002
+#: how long a closing node waits for the others to take what it sent (``NodeRuntime.flush``):
+#: a peer that answers nothing by then is frozen or starved, and Zenoh's close would wait for
+#: it too; below the launcher's 5 s grace period, with room for the rest of the stop
+FLUSH_TIMEOUT_S = 3.0
 
 __all__ = ["MSGPACK", "NodeRuntime", "StopFlag", "SWITCH_INTERVAL_S"]
 
@@ -106,11 +110,13 @@ class NodeRuntime:
         self._publishers: dict[str, Publisher] = {}
         self._inboxes: list[Inbox | ChannelInbox] = []
         self._handles: list[Handle] = []
+        self._carries_messages = False  # the transport's publishers take messages, not bytes
 
     # -- lifecycle --------------------------------------------------------------------------
     def __enter__(self) -> NodeRuntime:
         if self._given_transport is not None:  # in-process: the runner owns signals and threads
             self.transport = self._given_transport
+            self._carries_messages = self._given_transport.carries_messages
             return self
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         self.stop.install()  # before the session: its threads must not be the ones told
@@ -149,9 +155,11 @@ class NodeRuntime:
             time.sleep(GOODBYE_S)
 
     def close(self) -> None:
-        """Undeclare everything and close the session (idempotent)."""
+        """Deliver what was sent (``flush``), undeclare everything and close the session
+        (idempotent)."""
         if self.transport is None:
             return
+        self.flush()
         transport, self.transport, self.session = self.transport, None, None
         try:
             if self._token is not None:
@@ -164,6 +172,18 @@ class NodeRuntime:
                 pub.undeclare()
         finally:
             transport.close()
+
+    def flush(self, timeout: float = FLUSH_TIMEOUT_S) -> int:
+        """Wait (at most ``timeout`` s) until every other node of this robot has received what
+        this one sent, by asking their ``info`` (``Transport.flush``); returns how many
+        answered. A session's close would drop what is still queued for a peer that is not
+        reading: an observer starved of CPU lost the end of a run that way."""
+        if self.transport is None:
+            return 0
+        try:
+            return self.transport.flush(f"{self.opts.root}/{self.opts.robot}/*/{keys.INFO}", timeout)
+        except zenoh.ZError:
+            return 0  # the session is already closing: nothing more can be delivered
 
     # -- helpers ----------------------------------------------------------------------------
     def key(self, segment: str, stream: str) -> str:
@@ -189,8 +209,13 @@ class NodeRuntime:
             self._publishers[key_expr] = pub
         return pub
 
-    def publish(self, key_expr: str, msg: Message, realtime: bool = False) -> None:
-        self.publisher(key_expr, realtime).put(encode(msg))
+    def publish(self, key_expr: str, msg: Message, realtime: bool = False, drop: bool = False) -> None:
+        """Publish ``msg`` (encoded; on an in-process bus, the message itself: ``Delivered``)."""
+        pub = self.publisher(key_expr, realtime, drop)
+        if self._carries_messages:
+            pub.put_message(msg)  # type: ignore[attr-defined]
+        else:
+            pub.put(encode(msg))
 
     def inbox(self, *key_exprs: str, wakes: ChannelInbox | None = None) -> Inbox:
         """Subscribe to each key expression; all their samples queue in one Inbox, in order.
@@ -255,10 +280,15 @@ class NodeRuntime:
     def decode_or_count(self, rx: Received, expect: type[Message], what: str) -> Message | None:
         """Decode ``rx`` as ``expect``; on failure count, report, and return None.
 
-        A ``SharedReceived`` (one sample, several receivers in a composition) is decoded once
-        for all of them: the first decode of its bytes is kept, read-only, and returned to the
-        others.
+        In a composition a ``Delivered`` sample's own message is returned (of another type: its
+        bytes are decoded, which fails as on the network). A ``SharedReceived`` (bytes with
+        several receivers) is decoded once for all of them: the first decode of its bytes is
+        kept, read-only, and returned to the others.
         """
+        if type(rx) is Delivered:
+            msg = rx.message
+            if type(msg) is expect:
+                return msg
         memo = getattr(rx, "decoded", None)
         if memo is not None:
             msg = memo.get(expect)

@@ -41,8 +41,11 @@ class Transport(Protocol):
 
     #: whether a stopping node should wait for its goodbye to travel before its token goes
     needs_goodbye_pause: bool
+    #: whether publishers also take messages (``put_message``: an in-process bus hands the
+    #: message itself to its receivers); else ``NodeRuntime`` encodes and ``put``s bytes
+    carries_messages: bool
 
-    def publisher(self, key_expr: str, realtime: bool, drop: bool, local_only: bool = False) -> Publisher: ...
+    def publisher(self, key_expr: str, realtime: bool, drop: bool) -> Publisher: ...
     def inbox(self, key_exprs: tuple[str, ...], wakes: ChannelInbox | None) -> Inbox: ...
     def channel_inbox(self, key_expr: str, wake_key: str | None) -> ChannelInbox: ...
     def liveliness_inbox(self, key_expr: str, history: bool) -> Inbox: ...
@@ -52,6 +55,7 @@ class Transport(Protocol):
     def declare_token(self, key_expr: str) -> Handle: ...
     def declare_queryable(self, key_expr: str, answer: Callable[[], bytes]) -> Handle: ...
     def get(self, key_expr: str, timeout: float) -> list[bytes]: ...
+    def flush(self, key_expr: str, timeout: float) -> int: ...
     def close(self) -> None: ...
 
 
@@ -68,19 +72,18 @@ class ZenohTransport:
     """A ``Transport`` on one Zenoh session (``session`` stays reachable for Zenoh-only tools)."""
 
     needs_goodbye_pause = True
+    carries_messages = False
 
     def __init__(self, session: zenoh.Session) -> None:
         self.session = session
 
-    def publisher(self, key_expr: str, realtime: bool, drop: bool, local_only: bool = False) -> Publisher:
+    def publisher(self, key_expr: str, realtime: bool, drop: bool) -> Publisher:
         """``realtime``: REAL_TIME priority, sent at once (express). Congestion: BLOCK, or with
-        ``drop`` DROP. ``local_only``: never to this session's own subscribers."""
+        ``drop`` DROP."""
         congestion = zenoh.CongestionControl.DROP if drop else zenoh.CongestionControl.BLOCK
         kw: dict = {"encoding": MSGPACK, "congestion_control": congestion}
         if realtime:
             kw.update(priority=zenoh.Priority.REAL_TIME, express=True)
-        if local_only:
-            kw["allowed_destination"] = zenoh.Locality.REMOTE
         return self.session.declare_publisher(key_expr, **kw)
 
     def inbox(self, key_exprs: tuple[str, ...], wakes: ChannelInbox | None) -> Inbox:
@@ -114,6 +117,24 @@ class ZenohTransport:
     def get(self, key_expr: str, timeout: float) -> list[bytes]:
         return [r.ok.payload.to_bytes() for r in self.session.get(key_expr, timeout=timeout)
                 if r.ok is not None]
+
+    def flush(self, key_expr: str, timeout: float) -> int:
+        """Wait until what this session sent has reached every remote queryable on ``key_expr``
+        (at most ``timeout`` s); returns how many answered.
+
+        Closing a Zenoh session drops what is still queued for a peer that is not reading
+        (its Close message overtakes the queued data): a lockstep plant that finished while an
+        observer was starved of CPU lost the observer hundreds of frames (measured: 110-120 of
+        1000 delivered; with this flush first, 1000 of 1000). The query goes at the lowest
+        priority any node sends at (``DATA_LOW``), so the link sends it only after everything
+        queued before it at a higher one; its answer comes after the peer has taken all that.
+        """
+        replies = self.session.get(key_expr, timeout=timeout, target=zenoh.QueryTarget.ALL,
+                                   consolidation=zenoh.ConsolidationMode.NONE,
+                                   priority=zenoh.Priority.DATA_LOW,
+                                   congestion_control=zenoh.CongestionControl.BLOCK,
+                                   allowed_destination=zenoh.Locality.REMOTE)
+        return sum(1 for _ in replies)
 
     def close(self) -> None:
         self.session.close()

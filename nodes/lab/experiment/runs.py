@@ -27,12 +27,12 @@ from typing import Any
 
 from musclenet.nodes.lab.experiment.cli import RUNNERS, LimbOutcome, Stoppable, run_limbs, shared_run
 from musclenet.nodes.lab.experiment.defs import (
-    COMMON_DEFAULTS,
     EXPERIMENTS,
     PAPER_LIMB,
     Condition,
     Experiment,
 )
+from musclenet.nodes.lab.experiment.overrides import experiment_params
 from musclenet.nodes.lab.experiment.workers import RunError, WorkerProcesses
 from musclenet.nodes.launch.config import LaunchConfig
 from musclenet.protocol.runtime.children import free_port
@@ -66,12 +66,6 @@ def parse_limbs(limb: str | None, name: str) -> tuple[str, ...]:
     if limb == "both":
         return LIMBS
     return (limb or PAPER_LIMB[name],)
-
-
-def experiment_params(exp: Experiment, overrides: dict[str, float]) -> dict[str, float]:
-    """The experiment's parameters with the ``--set`` overrides it knows (``all`` shares them)."""
-    known = {k: v for k, v in overrides.items() if k in exp.defaults or k in COMMON_DEFAULTS}
-    return exp.params(known)
 
 
 @dataclass(frozen=True)
@@ -240,25 +234,50 @@ def needs_processes(runner: Runner, workers: int) -> bool:
 
 
 @contextmanager
-def _run_where(runner: Runner, workers: int) -> Iterator[Runner]:
-    """``runner``, or, when ``needs_processes``, it made in worker processes that are all
-    ended when the block ends (killed at once if it ends by an exception, e.g. Ctrl-C)."""
+def lasting_workers(workers: int, runner: Runner = _real_runner) -> Iterator[WorkerProcesses | None]:
+    """Worker processes kept for many ``execute`` calls (a study's batches of trials, a
+    sweep's batches of points; pass them as ``execute(..., pool=)``), so each worker imports
+    MuJoCo and the nodes once, not once per batch; None when ``execute`` would use none
+    (``needs_processes``). Each starts when first needed; all end with the block (killed at
+    once if it ends by an exception, e.g. Ctrl-C)."""
     if not needs_processes(runner, workers):
-        yield runner
+        yield None
         return
-    pool = WorkerProcesses(workers)
+    with _closing(WorkerProcesses(workers)) as pool:
+        yield pool
+
+
+@contextmanager
+def _closing(pool: WorkerProcesses) -> Iterator[WorkerProcesses]:
     try:
-        yield InWorkers(runner, pool)
+        yield pool
     except BaseException:
         pool.close(kill=True)
         raise
     pool.close()
 
 
+@contextmanager
+def _run_where(runner: Runner, workers: int, pool: WorkerProcesses | None) -> Iterator[Runner]:
+    """``runner``, or, when ``needs_processes``, it made in worker processes: ``pool`` (left
+    running), else ones of its own that are all ended when the block ends."""
+    if not needs_processes(runner, workers):
+        yield runner
+        return
+    if pool is not None:
+        if pool.size < workers:
+            raise ValueError(f"{workers} runs at once need {workers} worker processes, "
+                             f"the pool has {pool.size}")
+        yield InWorkers(runner, pool)
+        return
+    with _closing(WorkerProcesses(workers)) as own:
+        yield InWorkers(runner, own)
+
+
 def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], workers: int = 1,
             report: Callable[[int, int, Done], None] | None = None, runner: Runner = _real_runner,
             progress_bar: bool | None = None, retries: int = 0, resume: bool = False,
-            physicals: list[list[str]] | None = None) -> list[Done]:
+            physicals: list[list[str]] | None = None, pool: WorkerProcesses | None = None) -> list[Done]:
     """Run every spec, ``workers`` at a time; a failed run is tried again up to ``retries``
     times (a loaded machine can make a process miss its stop deadline; the failed attempt's
     log is kept as ``launch.failed-N.log``), then reported, and the others go on. ``resume``:
@@ -268,7 +287,8 @@ def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], worke
     bar on stderr (default: when stderr is a terminal). Ctrl-C stops the runs under way and
     re-raises. ``physicals``: each spec's own plant options (a sweep over one), instead of
     ``physical`` for all. Composed real runs, more than one at once, are made in worker
-    processes (``needs_processes``), all ended by the time this returns or raises.
+    processes (``needs_processes``): ``pool``'s (``lasting_workers``), else ones of its own,
+    all ended by the time this returns or raises.
     """
     if workers < 1:
         raise ValueError(f"--workers must be at least 1, got {workers}")
@@ -305,6 +325,8 @@ def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], worke
                 except Exception as exc:  # one run's failure (launch, trace, metrics) must not end the others
                     errors.append(exc.text if isinstance(exc, RunError) else f"{type(exc).__name__}: {exc}")
                     _keep_log(spec.run_dir, attempt + 1)
+                if interrupted.is_set():  # stopped by Ctrl-C: another attempt would only be stopped too
+                    break
             return Done(spec, {}, errors[-1], time.monotonic() - t0, errors)
         finally:
             with lock:
@@ -312,7 +334,7 @@ def execute(specs: list[RunSpec], base: LaunchConfig, physical: list[str], worke
 
     bar = _bar(len(specs), progress_bar)
     finished: list[Done] = []
-    with _run_where(runner, workers) as run:  # worker processes, if any, end with the block
+    with _run_where(runner, workers, pool) as run:  # worker processes of its own end with the block
         pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="exp-run")
         try:
             pending: set[Future[Done]] = {pool.submit(one, s) for s in specs}
@@ -349,6 +371,7 @@ def _keep_log(run_dir: Path, attempt: int) -> None:
 
 
 def _bar(total: int, wanted: bool | None) -> Any:
+    """``progress_bar`` for ``execute``, whose parameter of that name hides the function."""
     return progress_bar(total, wanted)
 
 

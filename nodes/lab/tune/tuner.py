@@ -11,12 +11,12 @@ from pathlib import Path
 from typing import Any
 
 from musclenet.nodes.lab.experiment.defs import (
-    COMMON_DEFAULTS,
     EXPERIMENTS,
     PAPER_LIMB,
     Condition,
     Experiment,
 )
+from musclenet.nodes.lab.experiment.overrides import experiment_params
 from musclenet.nodes.lab.tune.space import Constraint, Param, Target, flatten
 from musclenet.protocol.errors import ProtocolError
 from musclenet.protocol.messages import ReflexParams
@@ -73,17 +73,21 @@ BatchRunner = Callable[[list[Job]], list["dict[str, Any] | Exception"]]
 
 
 def default_runner(cfg: TuneConfig, plant_set: list[str], launch: Path | None,
-                   run_one: Any = None) -> BatchRunner:
+                   run_one: Any = None, pool: Any = None) -> BatchRunner:
     """Real runs through the experiment's run machinery (``experiment.runs.execute``:
     ``cfg.workers`` at once — composed ones each in a worker process, network ones each on
     its own hub port — retried ``cfg.retries`` times), in ``out/runs/<exp>/trial_NNNN/``.
-    ``run_one``: execute's per-run runner (``runner_choice.resolve``; None: composed)."""
+    ``run_one``: execute's per-run runner (``runner_choice.resolve``; None: composed).
+    ``pool``: worker processes for every batch (``runs.lasting_workers``; None: each batch
+    starts its own)."""
     from musclenet.nodes.lab.experiment import runs as exp_runs
     from musclenet.nodes.launch.config import LaunchConfig
     from musclenet.nodes.launch.demo import default_deploy_dir
 
     base = LaunchConfig.from_file(launch or default_deploy_dir() / "local.toml")
-    extra = {} if run_one is None else {"runner": run_one}
+    extra: dict[str, Any] = {} if run_one is None else {"runner": run_one}
+    if pool is not None:
+        extra["pool"] = pool
 
     def run(jobs: list[Job]) -> list[dict[str, Any] | Exception]:
         limbs = [cfg.limb or PAPER_LIMB[j.exp.name] for j in jobs]
@@ -100,11 +104,6 @@ def default_runner(cfg: TuneConfig, plant_set: list[str], launch: Path | None,
         return out
 
     return run
-
-
-def experiment_params(cfg: TuneConfig, exp: Experiment) -> dict[str, float]:
-    known = {k: v for k, v in cfg.overrides.items() if k in exp.defaults or k in COMMON_DEFAULTS}
-    return exp.params(known)
 
 
 class Tuner:
@@ -247,7 +246,7 @@ class Tuner:
             for exp_name in cfg.experiments:
                 exp = EXPERIMENTS[exp_name]
                 jobs.append(Job(exp, Condition(name, f"tune {name}", dict(values)),
-                                experiment_params(cfg, exp)))
+                                experiment_params(exp, cfg.overrides)))
                 owner.append(trial)
         results = self.batch(jobs) if jobs else []
         per_trial: dict[int, dict[str, dict[str, Any]]] = {}
@@ -301,7 +300,7 @@ class Tuner:
         assert self.runner is not None
         for attempt in range(self.cfg.retries + 1):
             try:
-                return self.runner(exp, cond, experiment_params(self.cfg, exp))
+                return self.runner(exp, cond, experiment_params(exp, self.cfg.overrides))
             except RuntimeError as exc:
                 if attempt == self.cfg.retries:
                     raise
@@ -332,13 +331,15 @@ class Tuner:
         return f"best {self.cfg.objective}={best.value:.5g} (trial {best.number}){tag}"
 
     def rows(self) -> list[dict[str, Any]]:
+        from musclenet.nodes.lab.study import SURPLUS
+
         return [{"number": t.number, "state": t.state.name, "params": t.params, "value": t.value,
                  "feasible": self.feasible(t) if t.state.name == "COMPLETE" else None,
                  "constraints": t.user_attrs.get("constraints", []),
                  "metrics": t.user_attrs.get("metrics", {}),
                  "error": t.user_attrs.get("error")}
                 for t in self.study.get_trials(deepcopy=False)
-                if t.state.name not in ("RUNNING", "WAITING") and "surplus" not in t.user_attrs]
+                if t.state.name not in ("RUNNING", "WAITING") and SURPLUS not in t.user_attrs]
 
     def write_outputs(self, plots: bool = True) -> None:
         """trials.json, best.toml, report.md, and (``plots``) sweep.png and tradeoffs.png."""
