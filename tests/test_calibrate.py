@@ -3,6 +3,7 @@ and a study over a fake runner (outputs, options passed, resume)."""
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import tomllib
 from pathlib import Path
@@ -11,7 +12,7 @@ from typing import Any
 import pytest
 
 from musclenet.nodes.lab.calibrate import cli as calibrate
-from musclenet.nodes.lab.calibrate.calibrator import CalibrationConfig, Calibrator, trial_options
+from musclenet.nodes.lab.calibrate.calibrator import CalibrationConfig, Calibrator, Job, trial_options
 from musclenet.nodes.lab.calibrate.objective import objective, residual, residuals
 from musclenet.nodes.lab.calibrate.preset import CalTarget, default_preset_path, load_preset, parse_preset
 from musclenet.nodes.lab.experiment.defs import EXPERIMENTS, Condition, Experiment
@@ -22,7 +23,7 @@ PRESET = default_preset_path()
 DEFAULTS_METRICS = {
     "protective": {"none": {"max_elbow_pitch": 0.002636, "limit_reached": True}},
     "postural": {"0": {"drift": 0.04327, "max_tension": 250.8}},
-    "feedback": {"0": {"peak_elbow_pitch": -1.248, "t_conv": 2.82}},
+    "feedback": {"0": {"peak_elbow_pitch": -1.248, "t_conv": 2.82, "load_held": 150.0}},
     "lift": {"none": {"max_tension": 87.55, "final_tension": 83.33}},
 }
 
@@ -31,8 +32,8 @@ def test_the_preset_parses_and_targets_only_no_reflex_conditions() -> None:
     preset = load_preset(PRESET)
     assert {t.key for t in preset.targets} == {
         "protective.none.max_elbow_pitch", "postural.0.drift", "postural.0.max_tension",
-        "feedback.0.peak_elbow_pitch", "feedback.0.t_conv", "lift.none.max_tension",
-        "lift.none.final_tension"}
+        "feedback.0.peak_elbow_pitch", "feedback.0.t_conv", "feedback.0.load_held",
+        "lift.none.max_tension", "lift.none.final_tension"}
     for t in preset.targets:
         cond = next(c for c in EXPERIMENTS[t.exp].conditions if c.name == t.cond)
         assert cond.reflex is None, t.key
@@ -96,6 +97,7 @@ def test_residuals_of_todays_defaults() -> None:
     assert res["postural.0.drift"].r == pytest.approx((0.04327 - 0.023) / 0.005)
     assert res["feedback.0.peak_elbow_pitch"].r == pytest.approx(10.0)  # 12.1, capped
     assert res["feedback.0.t_conv"].r == pytest.approx((2.82 - 1.81) / 0.3)
+    assert res["feedback.0.load_held"].r == 0.0  # the bag stays on: at least 40 N
     assert res["lift.none.max_tension"].r == pytest.approx((87.55 - 234) / 25)
     assert res["lift.none.final_tension"].r == pytest.approx((83.33 - 132) / 15)
     assert res["postural.0.max_tension"].r == pytest.approx(10.0)  # (250.8 - 91.7) / 10 = 15.9, capped
@@ -105,7 +107,7 @@ def test_residuals_of_todays_defaults() -> None:
     assert objective(rs) > 10  # today's plant is far from the paper
     perfect = {"protective": {"none": {"max_elbow_pitch": 0.0}},
                "postural": {"0": {"drift": 0.023, "max_tension": 90.0}},
-               "feedback": {"0": {"peak_elbow_pitch": -1.49, "t_conv": 1.81}},
+               "feedback": {"0": {"peak_elbow_pitch": -1.49, "t_conv": 1.81, "load_held": 150.0}},
                "lift": {"none": {"max_tension": 234.0, "final_tension": 132.0}}}
     assert objective(residuals(preset.targets, perfect, preset.cap)) == pytest.approx(0.0)
 
@@ -123,7 +125,8 @@ class FakeRunner:
         opts = {k: float(v) for k, _, v in (p.partition("=") for p in plant)}
         soft = math.log(opts["k_stiff"] / 20000.0)
         return {"max_elbow_pitch": 0.0, "drift": 0.023 + 0.01 * soft ** 2, "max_tension": 80.0,
-                "peak_elbow_pitch": -1.49 + 0.05 * soft, "t_conv": 1.81, "final_tension": 132.0 + 5 * soft}
+                "peak_elbow_pitch": -1.49 + 0.05 * soft, "t_conv": 1.81, "final_tension": 132.0 + 5 * soft,
+                "load_held": 150.0}
 
 
 def test_a_study_passes_the_options_writes_outputs_and_resumes(tmp_path: Path) -> None:
@@ -150,6 +153,35 @@ def test_a_study_passes_the_options_writes_outputs_and_resumes(tmp_path: Path) -
     cfg.overrides = {"spacing": 1.0}
     with pytest.raises(ValueError, match="different calibration"):
         Calibrator(cfg, again, log=lambda _: None)
+
+
+def test_workers_run_trials_together_and_a_failed_run_fails_only_its_trial(tmp_path: Path) -> None:
+    preset = load_preset(PRESET)
+    one = FakeRunner()
+    batches: list[list[Job]] = []
+
+    def batch(jobs: list[Job]) -> list[dict[str, Any] | Exception]:
+        batches.append(jobs)
+        out: list[dict[str, Any] | Exception] = [one(j.exp, j.cond, j.params, j.plant) for j in jobs]
+        if len(batches) == 1:
+            out[-1] = RuntimeError("the lift's launch failed")  # the second trial's last run
+        return out
+
+    cfg = CalibrationConfig(preset=preset, trials=5, out=tmp_path, workers=2)
+    assert Calibrator(cfg, log=lambda _: None, batch=batch).run() == 0
+    assert [len(b) for b in batches] == [8, 8, 4]  # two trials x four experiments, then the last
+    assert len({j.cond.name for j in batches[0]}) == 2
+    plants = {j.cond.name: j.plant for j in batches[0]}
+    assert len({tuple(p) for p in plants.values()}) == 2  # each trial its own plant options
+    rows = json.loads((tmp_path / "trials.json").read_text())["trials"]
+    states = sorted(r["state"] for r in rows)
+    assert states == ["COMPLETE"] * 4 + ["FAIL"]
+    assert any("lift" in (r["error"] or "") for r in rows)
+    # the start-up slots do not depend on the workers: a sequential study asks the same first ones
+    seq = CalibrationConfig(preset=preset, trials=2, out=tmp_path / "seq", workers=1)
+    assert Calibrator(seq, FakeRunner(), log=lambda _: None).run() == 0
+    seq_rows = json.loads((tmp_path / "seq" / "trials.json").read_text())["trials"]
+    assert [r["params"] for r in seq_rows] == [r["params"] for r in rows[:2]]
 
 
 def test_trial_options_hold_the_unsearched_at_their_default() -> None:
