@@ -28,6 +28,7 @@ from musclenet.protocol import keys
 from musclenet.protocol.codec import decode, encode, pack_body
 from musclenet.protocol.messages import SCHEMA_VERSION, Message, NodeEvent, NodeInfo, PlantInfo
 from musclenet.protocol.runtime.children import free_port
+from musclenet.protocol.runtime.priority import let_finish
 from musclenet.protocol.session import NetworkOptions, open_session
 
 ROOT, ROBOT = keys.DEFAULT_ROOT, keys.DEFAULT_ROBOT
@@ -131,8 +132,12 @@ class Proc:
             os.kill(self.pid, sig)
 
     def stop(self, grace: float = 5.0) -> int:
-        """SIGINT, then SIGKILL after ``grace`` s; returns the exit code."""
+        """SIGINT, then SIGKILL after ``grace`` s; returns the exit code. As the product's
+        stoppers do, an observer at idle priority first gets normal scheduling (``let_finish``):
+        on a busy machine it could not otherwise even drain its backlog within the grace (seen:
+        the fuzz test's recorder, flooded, killed at load ~8)."""
         if self.popen.poll() is None:
+            let_finish(self.popen.pid)
             self.signal(signal.SIGINT)
             try:
                 return self.wait(grace)
