@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
+from collections.abc import Callable
 from typing import Any
 
 RUNNER_CHOICES = ("composed", "network")
@@ -38,3 +40,19 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
         return max(1, os.cpu_count() or 1)
+
+
+def run_on_lasting_workers(args: argparse.Namespace, command: str,
+                           body: Callable[[argparse.Namespace, Any, Any], int]) -> int:
+    """``body(args, run_one, pool)`` with ``--runner`` resolved and one set of worker processes
+    for all of its batches (``runs.lasting_workers``): tune's trials and the sweep's points.
+    An unknown runner is exit code 2 with the reason, under ``musclenet COMMAND``."""
+    from musclenet.nodes.lab.experiment.runs import lasting_workers
+
+    try:
+        run_one = resolve(args.runner)
+    except ValueError as exc:
+        print(f"musclenet {command}: {exc}", file=sys.stderr)
+        return 2
+    with lasting_workers(args.workers, run_one) as pool:
+        return body(args, run_one, pool)

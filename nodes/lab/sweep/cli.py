@@ -23,7 +23,11 @@ from pathlib import Path
 from typing import Any
 
 from musclenet.nodes.lab.experiment.defs import EXPERIMENTS
-from musclenet.nodes.lab.runner_choice import add_runner_argument, default_workers, resolve
+from musclenet.nodes.lab.runner_choice import (
+    add_runner_argument,
+    default_workers,
+    run_on_lasting_workers,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -104,15 +108,7 @@ def executor(cfg: Any, launch: Path | None, run_one: Any, pool: Any = None) -> A
 
 def run(args: argparse.Namespace) -> int:
     """The sweep, its batches of points on one set of worker processes (``lasting_workers``)."""
-    from musclenet.nodes.lab.experiment.runs import lasting_workers
-
-    try:
-        run_one = resolve(args.runner)
-    except ValueError as exc:
-        print(f"musclenet sweep: {exc}", file=sys.stderr)
-        return 2
-    with lasting_workers(args.workers, run_one) as pool:
-        return _run(args, run_one, pool)
+    return run_on_lasting_workers(args, "sweep", _run)
 
 
 def _run(args: argparse.Namespace, run_one: Any, pool: Any) -> int:

@@ -41,7 +41,11 @@ from musclenet.nodes.lab.experiment.defs import (
     EXPERIMENTS,
 )
 from musclenet.nodes.lab.experiment.overrides import number, parse_sets, split_assignment
-from musclenet.nodes.lab.runner_choice import add_runner_argument, default_workers, resolve
+from musclenet.nodes.lab.runner_choice import (
+    add_runner_argument,
+    default_workers,
+    run_on_lasting_workers,
+)
 from musclenet.nodes.lab.tune.space import ARC_SWITCHES, Constraint, Target, parse_space
 from musclenet.nodes.lab.tune.tuner import TuneConfig, Tuner, default_runner
 from musclenet.protocol.errors import ProtocolError
@@ -129,15 +133,7 @@ def config_from_args(args: argparse.Namespace) -> TuneConfig:
 
 def run(args: argparse.Namespace) -> int:
     """The study, its batches of trials on one set of worker processes (``lasting_workers``)."""
-    from musclenet.nodes.lab.experiment.runs import lasting_workers
-
-    try:
-        run_one = resolve(args.runner)
-    except ValueError as exc:
-        print(f"musclenet tune: {exc}", file=sys.stderr)
-        return 2
-    with lasting_workers(args.workers, run_one) as pool:
-        return _run(args, run_one, pool)
+    return run_on_lasting_workers(args, "tune", _run)
 
 
 def _run(args: argparse.Namespace, run_one: Any, pool: Any) -> int:
