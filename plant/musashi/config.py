@@ -12,6 +12,7 @@ from musclenet.plant.driver import (
     steps_per_tick,
 )
 from musclenet.plant.musashi import muscle_table
+from musclenet.plant.musashi.bag import BAG_MODELS
 
 XML_PATH = Path(__file__).with_name("musashi_arms.xml")
 LIMBS: dict[str, str] = {"left_arm": "left", "right_arm": "right"}  # limb name -> MJCF prefix
@@ -69,6 +70,12 @@ class MujocoConfig:
     # how much of the drop's energy reaches the elbow (disturbances.set_bag_contact)
     bag_timeconst: float = 0.03
     bag_dampratio: float = 1.5
+    # the bag's bodies (bag.py): "rigid" one body (the MJCF's) or "hanging" handles + a dumbbell
+    # on a lossy spring-damper (the handle mass, kg; the link's stiffness, N/m, and damping ratio)
+    bag_model: str = "rigid"
+    bag_handle_mass: float = 0.3
+    bag_link_stiffness: float = 2000.0
+    bag_link_dampratio: float = 1.5
     # initial state
     pretension: float = 30.0  # N, holding tension before gravity balancing
     min_tension: float = 15.0  # N, floor for the gravity-balanced holding tensions
@@ -99,6 +106,15 @@ class MujocoConfig:
             # the contact asked for
             raise ValueError(f"need bag_timeconst >= 2 physics steps ({2.0 / self.physics_hz:g} s) "
                              f"and bag_dampratio > 0, got {self.bag_timeconst}, {self.bag_dampratio}")
+        if self.bag_model not in BAG_MODELS:
+            raise ValueError(f"need bag_model in {BAG_MODELS}, got {self.bag_model!r}")
+        if not (self.bag_handle_mass > 0 and self.bag_link_stiffness > 0
+                and self.bag_link_dampratio >= 1.0):
+            # the link is a linear spring: below critical damping the dumbbell would overshoot
+            # past the link's rest length and be pushed by fabric that can only pull
+            raise ValueError("need bag_handle_mass > 0 kg, bag_link_stiffness > 0 N/m and "
+                             f"bag_link_dampratio >= 1, got {self.bag_handle_mass}, "
+                             f"{self.bag_link_stiffness}, {self.bag_link_dampratio}")
         if not 0.0 <= self.friction_per_tension < 1.0:
             raise ValueError(f"need 0 <= friction_per_tension < 1, got {self.friction_per_tension}")
         for name in ("tension_loop_hz", "impact_rise_time"):
@@ -141,8 +157,8 @@ def config_from_options(options: Mapping[str, str]) -> MujocoConfig:
             posture[key[len("posture_"):]] = angles
         elif key == "seed":
             kw["seed"] = int(value)
-        elif key == "xml_path":
-            kw["xml_path"] = value
+        elif key in ("xml_path", "bag_model"):
+            kw[key] = value
         elif key == "sleep_parked":
             kw[key] = _flag(key, value)
         elif key in fields and key != "initial_posture":

@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 
 from musclenet.plant.driver import Disturbance, DriverError
+from musclenet.plant.musashi.bag import DUMBBELL_BODY, LINK_JOINT, link_damping
 from musclenet.plant.musashi.impact import ImpactProfile
 
 # kind -> {param: default}; None means "optional, no default".
@@ -100,6 +101,44 @@ def sleep_parked(m: mujoco.MjModel) -> None:
         m.tree_sleep_policy[m.body_treeid[body]] = int(mujoco.mjtSleepPolicy.mjSLEEP_INIT)
 
 
+@dataclass
+class _HangingLink:
+    """The hanging bag's dumbbell and its spring-damper link (bag.py), as compiled."""
+
+    body: int
+    qadr: int
+    vadr: int
+    mass0: float
+    inertia0: np.ndarray
+    stiffness: float
+    dampratio: float
+
+    @classmethod
+    def of(cls, m: mujoco.MjModel) -> _HangingLink | None:
+        body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, DUMBBELL_BODY)
+        if body < 0:
+            return None
+        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, LINK_JOINT)
+        vadr, mass0, k = int(m.jnt_dofadr[j]), float(m.body_mass[body]), float(m.jnt_stiffness[j])
+        return cls(body, int(m.jnt_qposadr[j]), vadr, mass0, m.body_inertia[body].copy(), k,
+                   float(m.dof_damping[vadr]) / link_damping(k, mass0, 1.0))
+
+    def set_total_mass(self, m: mujoco.MjModel, total: float, handle: float) -> None:
+        """Give the dumbbell ``total`` minus the ``handle`` mass (kg), the link the damping of
+        the same damping ratio at that mass (raises DriverError if the handles alone weigh more)."""
+        if not total > handle:
+            raise DriverError(f"drop: the hanging bag needs mass > its handles' {handle:g} kg")
+        mass = total - handle
+        m.body_mass[self.body] = mass
+        m.body_inertia[self.body] = self.inertia0 * (mass / self.mass0)
+        m.dof_damping[self.vadr] = link_damping(self.stiffness, mass, self.dampratio)
+
+    def rest(self, d: mujoco.MjData) -> None:
+        """The link at its rest length, at rest relative to the handles."""
+        d.qpos[self.qadr] = 0.0
+        d.qvel[self.vadr] = 0.0
+
+
 class Disturbances:
     """Owns the disturbance bodies/equalities of one MjModel/MjData pair."""
 
@@ -126,6 +165,7 @@ class Disturbances:
         self.bar_vadr = int(m.jnt_dofadr[m.body_jntadr[self.bar_body]])
         self.bag_mass0 = float(m.body_mass[self.bag_body])
         self.bag_inertia0 = m.body_inertia[self.bag_body].copy()
+        self.link = _HangingLink.of(m)  # None for the rigid bag (bag.py)
         self.bar_mass0 = float(m.body_mass[self.bar_body])
         self.bar_inertia0 = m.body_inertia[self.bar_body].copy()
         self.support_park = d.mocap_pos[self.support_mocap].copy()
@@ -191,9 +231,12 @@ class Disturbances:
         if mass <= 0 or height < 0 or not 0.0 <= distance <= 0.3:
             raise DriverError("drop: need mass > 0 kg, height >= 0 m, distance in [0, 0.3] m")
         _, _, world = self._forearm_point(prefix, distance)
-        scale = mass / self.bag_mass0
-        self.m.body_mass[self.bag_body] = mass
-        self.m.body_inertia[self.bag_body] = self.bag_inertia0 * scale
+        if self.link is None:
+            self.m.body_mass[self.bag_body] = mass
+            self.m.body_inertia[self.bag_body] = self.bag_inertia0 * (mass / self.bag_mass0)
+        else:
+            self.link.set_total_mass(self.m, mass, self.bag_mass0)
+            self.link.rest(self.d)  # released in free fall: the fabric at its rest length
         self.d.eq_active[self.bag_park_eq] = 0
         q = self.d.qpos[self.bag_qadr:self.bag_qadr + 7]
         q[:3] = world + np.array([0.0, 0.0, FOREARM_RADIUS + height + BAG_TOP_HALF])
@@ -265,6 +308,8 @@ class Disturbances:
             d.qpos[qadr:qadr + 7] = m.qpos0[qadr:qadr + 7]
             d.qvel[vadr:vadr + 6] = 0.0
             d.eq_active[eq] = 1
+        if self.link is not None:
+            self.link.rest(d)
         for eq in self.grasp_eq.values():
             d.eq_active[eq] = 0
         d.mocap_pos[self.support_mocap] = self.support_park

@@ -28,6 +28,7 @@ from musclenet.plant.driver import (
     RobotDescription,
 )
 from musclenet.plant.musashi import muscle_table
+from musclenet.plant.musashi.bag import load_model
 from musclenet.plant.musashi.config import (
     BENT_90,
     DOFS,
@@ -52,7 +53,8 @@ class MujocoDriver(ArmKinematics, Driver):
     def __init__(self, config: MujocoConfig | None = None) -> None:
         self.cfg = config or default_config()
         self.table = muscle_table.load()
-        self.m = mujoco.MjModel.from_xml_path(self.cfg.xml_path)
+        self.m = load_model(self.cfg.xml_path, self.cfg.bag_model, self.cfg.bag_handle_mass,
+                            self.cfg.bag_link_stiffness, self.cfg.bag_link_dampratio)
         self.m.opt.timestep = 1.0 / self.cfg.physics_hz
         self.elastic = ElasticElement(self.cfg.elastic_f0, self.cfg.elastic_k, self.cfg.max_tension)
         gain = self.cfg.tension_gain if self.cfg.tension_loop_hz is None else gain_for_bandwidth(
