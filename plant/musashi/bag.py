@@ -61,3 +61,19 @@ def load_model(xml_path: str, bag_model: str, handle_mass: float, stiffness: flo
                       size=[0.04, 0.1, 0.0], quat=[0.7071068, 0.0, 0.7071068, 0.0],
                       contype=0, conaffinity=0, mass=0.0, rgba=[0.2, 0.2, 0.2, 1.0])
     return spec.compile()
+
+
+def contact_timeconst(m: mujoco.MjModel, timeconst: float) -> float:
+    """The bag contact's solref time constant (s) that gives the compiled bag the stiffness in N/m
+    that ``timeconst`` gives the rigid bag of the same total mass.
+
+    MuJoCo's soft contact is a spring-damper per unit of the constrained mass (stiffness ∝ m/τ²):
+    the same τ on the light handles alone would be ~12× softer, and the dumbbell's pull would
+    sink them through the forearm. τ √(m_handles / m_total) keeps the contact's N/m (and its
+    sink under the whole weight, bag_timeconst's documented meaning) and the damping ratio.
+    For the rigid bag it is ``timeconst`` itself."""
+    dumbbell = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, DUMBBELL_BODY)
+    if dumbbell < 0:
+        return timeconst
+    handle = float(m.body(BAG_BODY).mass[0])
+    return timeconst * math.sqrt(handle / (handle + float(m.body_mass[dumbbell])))

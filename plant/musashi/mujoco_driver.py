@@ -28,7 +28,7 @@ from musclenet.plant.driver import (
     RobotDescription,
 )
 from musclenet.plant.musashi import muscle_table
-from musclenet.plant.musashi.bag import load_model
+from musclenet.plant.musashi.bag import contact_timeconst, load_model
 from musclenet.plant.musashi.config import (
     BENT_90,
     DOFS,
@@ -69,7 +69,12 @@ class MujocoDriver(ArmKinematics, Driver):
         if self.cfg.tendon_damping is not None:
             self.m.tendon_damping[self.tendon_ids] = self.cfg.tendon_damping
         self.m.actuator_ctrlrange[self.actuator_ids] = (-self.cfg.max_tension, 0.0)
-        set_bag_contact(self.m, self.cfg.bag_timeconst, self.cfg.bag_dampratio)
+        bag_tc = contact_timeconst(self.m, self.cfg.bag_timeconst)
+        if bag_tc < 2.0 / self.cfg.physics_hz:  # MuJoCo would clamp it: not the contact asked for
+            raise ValueError(f"the hanging bag's handles are too light for bag_timeconst "
+                             f"{self.cfg.bag_timeconst:g} s: contact time constant {bag_tc:g} s "
+                             f"is under two physics steps")
+        set_bag_contact(self.m, bag_tc, self.cfg.bag_dampratio)
         if self.cfg.sleep_parked:
             sleep_parked(self.m)
         self._scratch = mujoco.MjData(self.m)
