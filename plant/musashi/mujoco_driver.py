@@ -28,6 +28,7 @@ from musclenet.plant.driver import (
     RobotDescription,
 )
 from musclenet.plant.musashi import muscle_table
+from musclenet.plant.musashi.bag import contact_timeconst, load_model
 from musclenet.plant.musashi.config import (
     BENT_90,
     DOFS,
@@ -52,7 +53,8 @@ class MujocoDriver(ArmKinematics, Driver):
     def __init__(self, config: MujocoConfig | None = None) -> None:
         self.cfg = config or default_config()
         self.table = muscle_table.load()
-        self.m = mujoco.MjModel.from_xml_path(self.cfg.xml_path)
+        self.m = load_model(self.cfg.xml_path, self.cfg.bag_model, self.cfg.bag_handle_mass,
+                            self.cfg.bag_link_stiffness, self.cfg.bag_link_dampratio)
         self.m.opt.timestep = 1.0 / self.cfg.physics_hz
         self.elastic = ElasticElement(self.cfg.elastic_f0, self.cfg.elastic_k, self.cfg.max_tension)
         gain = self.cfg.tension_gain if self.cfg.tension_loop_hz is None else gain_for_bandwidth(
@@ -67,7 +69,12 @@ class MujocoDriver(ArmKinematics, Driver):
         if self.cfg.tendon_damping is not None:
             self.m.tendon_damping[self.tendon_ids] = self.cfg.tendon_damping
         self.m.actuator_ctrlrange[self.actuator_ids] = (-self.cfg.max_tension, 0.0)
-        set_bag_contact(self.m, self.cfg.bag_timeconst, self.cfg.bag_dampratio)
+        bag_tc = contact_timeconst(self.m, self.cfg.bag_timeconst)
+        if bag_tc < 2.0 / self.cfg.physics_hz:  # MuJoCo would clamp it: not the contact asked for
+            raise ValueError(f"the hanging bag's handles are too light for bag_timeconst "
+                             f"{self.cfg.bag_timeconst:g} s: contact time constant {bag_tc:g} s "
+                             f"is under two physics steps")
+        set_bag_contact(self.m, bag_tc, self.cfg.bag_dampratio)
         if self.cfg.sleep_parked:
             sleep_parked(self.m)
         self._scratch = mujoco.MjData(self.m)
