@@ -25,7 +25,7 @@ from typing import Any
 from musclenet.nodes.lab.calibrate.objective import Residual, objective, residuals
 from musclenet.nodes.lab.calibrate.preset import Preset
 from musclenet.nodes.lab.experiment.defs import EXPERIMENTS, PAPER_LIMB, Condition, Experiment
-from musclenet.nodes.lab.tune.tuner import progress
+from musclenet.nodes.lab.tune.tuner import progress, progress_line
 
 STUDY_NAME = "musclenet-calibrate"
 JOURNAL = "study.journal"
@@ -178,12 +178,9 @@ class Calibrator:
                 break
             self._run_batch(batch, done)
             done = len(self.counted())
-            elapsed = time.monotonic() - started
-            eta = elapsed / max(1, done - first) * max(0, self.cfg.trials - done)
             best = self.best()
             best_text = "none yet" if best is None else f"{best.value:.4g} (trial {best.number})"
-            self.log(f"{progress(min(done, self.cfg.trials), self.cfg.trials)} best objective {best_text}  "
-                     f"({elapsed:.0f} s, ~{eta:.0f} s left)")
+            self.log(progress_line(done, self.cfg.trials, first, started, f"best objective {best_text}"))
             self.write_outputs()
         self.write_outputs()
         best = self.best()

@@ -199,10 +199,7 @@ class Tuner:
                     bar.update(max(0, min(now, self.cfg.trials) - bar.n))
                     bar.set_postfix_str(self._best_text(), refresh=True)
                 else:
-                    elapsed = time.monotonic() - started
-                    eta = elapsed / max(1, now - first) * max(0, self.cfg.trials - now)
-                    self.log(f"{progress(min(now, self.cfg.trials), self.cfg.trials)} {self._best_text()}  "
-                             f"({elapsed:.0f} s, ~{eta:.0f} s left)")
+                    self.log(progress_line(now, self.cfg.trials, first, started, self._best_text()))
                 done = now
                 self.write_outputs(plots=False)  # a partial study is readable at any time
         finally:
@@ -362,6 +359,14 @@ def progress(done: int, total: int, width: int = 20) -> str:
     """A plain-text progress bar, e.g. ``[######..............] 3/10``."""
     filled = int(round(width * done / total)) if total else width
     return f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total}"
+
+
+def progress_line(done: int, total: int, first: int, started: float, status: str) -> str:
+    """A study's plain progress line: the bar, ``status``, the time since ``started``
+    (``time.monotonic``) and the time left at the pace of the trials done since ``first``."""
+    elapsed = time.monotonic() - started
+    eta = elapsed / max(1, done - first) * max(0, total - done)
+    return f"{progress(min(done, total), total)} {status}  ({elapsed:.0f} s, ~{eta:.0f} s left)"
 
 
 # -- command line -------------------------------------------------------------------------------
