@@ -79,6 +79,22 @@ def test_bad_params_are_named() -> None:
     assert parse_preset(doc).params[doc["param"].index(searched)].default == searched["high"] * 10
 
 
+def test_a_param_may_be_scoped_to_one_experiment() -> None:
+    """``postural.impact_force`` is a parameter of the postural runs only; a scope naming no
+    experiment, or a key its experiment does not take, is refused."""
+    doc = tomllib.loads(PRESET.read_text())
+    entry = {"name": "postural.impact_force", "where": "experiment", "low": 30.0, "high": 200.0,
+             "default": 100.0, "fit": True}
+    doc["param"].append(entry)
+    preset = parse_preset(doc)
+    _, exp = trial_options(CalibrationConfig(preset=preset), {"postural.impact_force": 42.0})
+    assert exp["postural.impact_force"] == 42.0
+    for name in ("nosuch.impact_force", "feedback.impact_force"):
+        doc["param"][-1] = {**entry, "name": name}
+        with pytest.raises(ValueError, match="not an experiment parameter"):
+            parse_preset(doc)
+
+
 def _t(kind: str, value: float, scale: float) -> CalTarget:
     return CalTarget("postural", "0", "drift", kind, value, scale)
 

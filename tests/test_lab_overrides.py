@@ -87,3 +87,45 @@ def test_results_documents_take_numpy_numbers_and_paths() -> None:
 
     doc = {"a": np.float32(1.5), "b": np.int64(3), "c": Path("runs/x"), "d": np.bool_(True)}
     assert json.loads(json.dumps(doc, default=json_default)) == {"a": 1.5, "b": 3.0, "c": "runs/x", "d": 1.0}
+
+
+def test_a_scoped_key_sets_one_experiment_and_wins_over_the_bare_key() -> None:
+    """``postural.impact_force`` is the postural experiment's strike only; the bare key serves
+    every experiment that takes it."""
+    from musclenet.nodes.lab.experiment.defs import EXPERIMENTS
+    from musclenet.nodes.lab.experiment.overrides import experiment_params
+
+    sets = {"impact_force": 80.0, "postural.impact_force": 55.0, "postural.impact_duration": 0.012}
+    postural = experiment_params(EXPERIMENTS["postural"], sets)
+    protective = experiment_params(EXPERIMENTS["protective"], sets)
+    feedback = experiment_params(EXPERIMENTS["feedback"], sets)
+    assert (postural["impact_force"], postural["impact_duration"]) == (55.0, 0.012)
+    assert (protective["impact_force"], protective["impact_duration"]) == (80.0, 0.03)
+    assert "impact_force" not in feedback
+    assert EXPERIMENTS["postural"].params({"postural.impacts": 3})["impacts"] == 3
+
+
+@pytest.mark.parametrize(("sets", "says"), [
+    ({"protective.impact_force": 50.0},
+     "postural: --set protective.impact_force is scoped to experiment 'protective'"),
+    ({"postural.mass": 5.0}, "postural: unknown --set key(s) ['mass']"),
+])
+def test_one_experiment_refuses_another_scope_and_unknown_scoped_keys(sets: dict[str, float],
+                                                                     says: str) -> None:
+    from musclenet.nodes.lab.experiment.defs import EXPERIMENTS
+
+    with pytest.raises(ValueError) as exc:
+        EXPERIMENTS["postural"].params(sets)
+    assert str(exc.value).startswith(says)
+
+
+@pytest.mark.parametrize("key", ["typo", "lift.impact_force", "nosuch.impacts", "feedback.spacing"])
+def test_keys_no_run_experiment_takes_are_refused(key: str) -> None:
+    """``experiment all`` and ``tune`` check every override against the experiments they run:
+    before, ``experiment all --set typo=1`` was silently ignored."""
+    from musclenet.nodes.lab.experiment.overrides import check_overrides
+
+    with pytest.raises(ValueError, match=rf"^--set: \['{key}'\] belong to none of"):
+        check_overrides({key: 1.0}, ["protective", "postural", "feedback", "lift"])
+    check_overrides({"postural.impact_force": 1.0, "mass": 3.0, "control_hz": 200.0},
+                    ["protective", "postural", "feedback", "lift"])

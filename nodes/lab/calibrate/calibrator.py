@@ -26,6 +26,7 @@ from musclenet.nodes.lab.calibrate.objective import Residual, objective, residua
 from musclenet.nodes.lab.calibrate.preset import Preset
 from musclenet.nodes.lab.experiment.aggregate import json_default
 from musclenet.nodes.lab.experiment.defs import EXPERIMENTS, PAPER_LIMB, Condition, Experiment
+from musclenet.nodes.lab.experiment.overrides import experiment_params
 from musclenet.nodes.lab.tune.tuner import progress, progress_line
 
 STUDY_NAME = "musclenet-calibrate"
@@ -76,12 +77,6 @@ def trial_options(cfg: CalibrationConfig, values: dict[str, float]) -> tuple[lis
     fixed = dict(item.partition("=")[::2] for item in cfg.plant_set)
     plant_opts = [f"{k}={v!r}" for k, v in plant.items() if k not in fixed]
     return plant_opts + [f"{k}={v}" for k, v in fixed.items()], exp
-
-
-def experiment_params(exp: Experiment, overrides: dict[str, float]) -> dict[str, float]:
-    from musclenet.nodes.lab.experiment.defs import COMMON_DEFAULTS
-
-    return exp.params({k: v for k, v in overrides.items() if k in exp.defaults or k in COMMON_DEFAULTS})
 
 
 def default_runner(cfg: CalibrationConfig, launch: Path | None, keep_recordings: bool = False,

@@ -123,10 +123,10 @@ def _param(entry: dict[str, Any], i: int) -> CalParam:
         raise ValueError(f"{where}: where must be one of {WHERE}, got {kind!r}")
     if kind == "plant" and name not in PLANT_FIELDS:
         raise ValueError(f"{where}: not a plant option; known: {sorted(PLANT_FIELDS)}")
-    if kind == "experiment":
+    if kind == "experiment" and not any(e.takes(name) for e in EXPERIMENTS.values()):
         known = set(COMMON_DEFAULTS).union(*(e.defaults for e in EXPERIMENTS.values()))
-        if name not in known:
-            raise ValueError(f"{where}: not an experiment parameter; known: {sorted(known)}")
+        raise ValueError(f"{where}: not an experiment parameter (KEY, or EXPERIMENT.KEY for one "
+                         f"experiment); known keys: {sorted(known)}")
     low, high, default = _num(entry, "low", where), _num(entry, "high", where), _num(entry, "default", where)
     log = bool(entry.get("log", False))
     if not low < high:

@@ -32,7 +32,7 @@ from typing import Any, Protocol
 
 from musclenet.nodes.lab.experiment import metrics as exp_metrics
 from musclenet.nodes.lab.experiment.defs import EXPERIMENTS, Condition, Experiment
-from musclenet.nodes.lab.experiment.overrides import parse_sets
+from musclenet.nodes.lab.experiment.overrides import check_overrides, experiment_params, parse_sets
 from musclenet.nodes.lab.runner_choice import RUNNER_CHOICES, add_runner_argument, default_workers
 from musclenet.nodes.launch.config import LaunchConfig
 from musclenet.nodes.launch.demo import default_deploy_dir
@@ -241,7 +241,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="keep the runs already measured in --out with the same parameters, seed, "
                              "arms and plant options (their outcome.json); run only the others")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="scenario parameter override, e.g. impact_force=80 impacts=3 mass=5")
+                        help="scenario parameter override, e.g. impact_force=80 impacts=3 mass=5; "
+                             "EXPERIMENT.KEY=VALUE sets one experiment's only, e.g. postural.impact_force=60")
     parser.add_argument("--plant-set", action="append", default=[], metavar="KEY=VALUE",
                         help="physical option of the simulated robot (plant --set), e.g. k_stiff=20000; "
                              "for sensitivity sweeps")
@@ -257,9 +258,10 @@ def run(args: argparse.Namespace) -> int:
     names = list(EXPERIMENTS) if args.name == "all" else [args.name]
     try:
         overrides = parse_sets(args.set)
-        for name in names:
-            if args.name != "all":
-                EXPERIMENTS[name].params(overrides)
+        if args.name == "all":
+            check_overrides(overrides, names)
+        else:
+            EXPERIMENTS[args.name].params(overrides)
         seeds = exp_runs.parse_seeds(args.seeds) if args.seeds is not None else [args.seed]
         if args.workers < 1 or args.retries < 0:
             raise ValueError(f"--workers must be at least 1 and --retries at least 0, got "
@@ -383,8 +385,7 @@ def _fmt(v: Any) -> str:
 def _meta(args: argparse.Namespace, overrides: dict[str, float], seed: int | None) -> dict[str, Any]:
     return {"seed": seed, "limb": args.limb or "paper default", "overrides": overrides,
             "plant_set": list(args.plant_set),
-            "parameters": {n: e.params({k: v for k, v in overrides.items() if k in e.defaults})
-                           for n, e in EXPERIMENTS.items()},
+            "parameters": {n: experiment_params(e, overrides) for n, e in EXPERIMENTS.items()},
             "versions": {p: version(p) for p in ("musclenet", "mujoco", "eclipse-zenoh", "rerun-sdk",
                                                   "numpy")},
             "python": platform.python_version(), "machine": platform.machine()}

@@ -40,15 +40,46 @@ class Experiment:
     paper: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def params(self, overrides: dict[str, float]) -> dict[str, float]:
-        unknown = set(overrides) - set(self.defaults) - set(COMMON_DEFAULTS)
+        """The defaults with ``overrides`` on top: a bare ``KEY`` or this experiment's scoped
+        ``NAME.KEY`` (which wins over the bare key; ``split_scope``).
+
+        Raises ``ValueError`` for a key this experiment does not take, or one scoped to another
+        experiment.
+        """
+        bare: dict[str, float] = {}
+        scoped: dict[str, float] = {}
+        for item, value in overrides.items():
+            scope, key = split_scope(item)
+            if scope is not None and scope != self.name:
+                raise ValueError(f"{self.name}: --set {item} is scoped to experiment {scope!r}")
+            (bare if scope is None else scoped)[key] = value
+        unknown = (set(bare) | set(scoped)) - set(self.defaults) - set(COMMON_DEFAULTS)
         if unknown:
             raise ValueError(f"{self.name}: unknown --set key(s) {sorted(unknown)}; "
                              f"known: {sorted(set(self.defaults) | set(COMMON_DEFAULTS))}")
-        return {**COMMON_DEFAULTS, **self.defaults, **overrides}
+        return {**COMMON_DEFAULTS, **self.defaults, **bare, **scoped}
+
+    def takes(self, item: str) -> bool:
+        """Whether ``item`` (``KEY`` or ``NAME.KEY``) is a parameter of this experiment."""
+        scope, key = split_scope(item)
+        return scope in (None, self.name) and (key in self.defaults or key in COMMON_DEFAULTS)
 
     def build(self, params: dict[str, float], limb: str) -> dict[str, Any]:
         """{"scenario": dict (TOML shape), "posture": {limb: angles}, "duration": s}."""
         return BUILDERS[self.name](params, limb)
+
+
+def split_scope(item: str) -> tuple[str | None, str]:
+    """``"postural.impact_force"`` -> ``("postural", "impact_force")``; ``"impact_force"`` ->
+    ``(None, "impact_force")``.
+
+    A bare key serves every experiment a command runs that takes it; a scoped one only the
+    experiment it names. Two experiments may need different values of one physical quantity
+    they both name: the protective and the postural hand strikes are two experiments' strikes,
+    and nothing in the paper makes them equal (docs/experiments.md).
+    """
+    scope, dot, key = item.partition(".")
+    return (scope, key) if dot else (None, item)
 
 
 #: Parameters every experiment takes.

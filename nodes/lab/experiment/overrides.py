@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 
-from musclenet.nodes.lab.experiment.defs import COMMON_DEFAULTS, Experiment
+from musclenet.nodes.lab.experiment.defs import COMMON_DEFAULTS, EXPERIMENTS, Experiment
 
 
 def split_assignment(item: str, flag: str, form: str = "key=value") -> tuple[str, str]:
@@ -51,8 +51,17 @@ def number(value: str, flag: str, key: str) -> float:
 
 
 def experiment_params(exp: Experiment, overrides: dict[str, float]) -> dict[str, float]:
-    """``exp``'s parameters with those of ``overrides`` it knows (its own and the common ones):
-    one ``--set`` serves every experiment a command runs (``all``, a tuning objective and its
-    constraints)."""
-    known = {k: v for k, v in overrides.items() if k in exp.defaults or k in COMMON_DEFAULTS}
-    return exp.params(known)
+    """``exp``'s parameters with those of ``overrides`` it takes (its own and the common ones,
+    bare or scoped to it as ``NAME.KEY``): one ``--set`` serves every experiment a command runs
+    (``all``, a tuning objective and its constraints, a calibration)."""
+    return exp.params({k: v for k, v in overrides.items() if exp.takes(k)})
+
+
+def check_overrides(overrides: dict[str, float], names: list[str], flag: str = "--set") -> None:
+    """Refuse an override that none of the experiments ``names`` takes (a typo, a key of an
+    experiment the command does not run, or a scope that names no such experiment)."""
+    unused = sorted(k for k in overrides if not any(EXPERIMENTS[n].takes(k) for n in names))
+    if unused:
+        known = sorted(set(COMMON_DEFAULTS).union(*(EXPERIMENTS[n].defaults for n in names)))
+        raise ValueError(f"{flag}: {unused} belong to none of {names} (a key, or EXPERIMENT.KEY "
+                         f"for one experiment only; known keys: {known})")

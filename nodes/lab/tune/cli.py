@@ -36,11 +36,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from musclenet.nodes.lab.experiment.defs import (
-    COMMON_DEFAULTS,
-    EXPERIMENTS,
-)
-from musclenet.nodes.lab.experiment.overrides import number, parse_sets, split_assignment
+from musclenet.nodes.lab.experiment.overrides import check_overrides, number, parse_sets, split_assignment
 from musclenet.nodes.lab.runner_choice import (
     add_runner_argument,
     default_workers,
@@ -124,10 +120,7 @@ def config_from_args(args: argparse.Namespace) -> TuneConfig:
                      workers=args.workers, storage=args.storage)
     if cfg.workers < 1:
         raise ValueError(f"--workers must be at least 1, got {cfg.workers}")
-    used = set(COMMON_DEFAULTS).union(*(EXPERIMENTS[e].defaults for e in cfg.experiments))
-    unknown = set(cfg.overrides) - used
-    if unknown:
-        raise ValueError(f"--set: {sorted(unknown)} belong to none of {cfg.experiments}")
+    check_overrides(cfg.overrides, list(cfg.experiments))
     return cfg
 
 
