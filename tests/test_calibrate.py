@@ -21,9 +21,9 @@ PRESET = default_preset_path()
 
 #: The no-reflex metrics of today's defaults (seed 0, `musclenet experiment all --conditions none,0`).
 DEFAULTS_METRICS = {
-    "protective": {"none": {"max_elbow_pitch": 0.002636, "limit_reached": True}},
-    "postural": {"0": {"drift": 0.04327, "max_tension": 250.8}},
-    "feedback": {"0": {"peak_elbow_pitch": -1.248, "t_conv": 2.82, "load_held": 150.0}},
+    "protective": {"none": {"max_elbow_pitch": 0.002636, "limit_reached": True, "peak_delta_f": 15.5}},
+    "postural": {"0": {"drift": 0.04327, "max_tension": 250.8, "peak_delta_f": 35.8}},
+    "feedback": {"0": {"peak_elbow_pitch": -1.248, "t_conv": 2.82, "load_held": 150.0, "peak_delta_f": 62.9}},
     "lift": {"none": {"max_tension": 87.55, "final_tension": 83.33}},
 }
 
@@ -33,7 +33,8 @@ def test_the_preset_parses_and_targets_only_no_reflex_conditions() -> None:
     assert {t.key for t in preset.targets} == {
         "protective.none.max_elbow_pitch", "postural.0.drift", "postural.0.max_tension",
         "feedback.0.peak_elbow_pitch", "feedback.0.t_conv", "feedback.0.load_held",
-        "lift.none.max_tension", "lift.none.final_tension"}
+        "lift.none.max_tension", "lift.none.final_tension",
+        "protective.none.peak_delta_f", "postural.0.peak_delta_f", "feedback.0.peak_delta_f"}
     for t in preset.targets:
         cond = next(c for c in EXPERIMENTS[t.exp].conditions if c.name == t.cond)
         assert cond.reflex is None, t.key
@@ -122,13 +123,16 @@ def test_residuals_of_todays_defaults() -> None:
     assert res["lift.none.max_tension"].r == pytest.approx((87.55 - 234) / 25)
     assert res["lift.none.final_tension"].r == pytest.approx((83.33 - 132) / 15)
     assert res["postural.0.max_tension"].r == pytest.approx(10.0)  # (250.8 - 91.7) / 10 = 15.9, capped
+    assert res["protective.none.peak_delta_f"].r == pytest.approx((15.5 - 17.0) / 2.0)  # on C': short
+    assert res["postural.0.peak_delta_f"].r == 0.0 and res["feedback.0.peak_delta_f"].r == 0.0
     rs = list(res.values())
     expected = sum(r.target.weight * r.r ** 2 for r in rs) / sum(r.target.weight for r in rs)
     assert objective(rs) == pytest.approx(expected)
     assert objective(rs) > 10  # today's plant is far from the paper
-    perfect = {"protective": {"none": {"max_elbow_pitch": 0.0}},
-               "postural": {"0": {"drift": 0.023, "max_tension": 90.0}},
-               "feedback": {"0": {"peak_elbow_pitch": -1.49, "t_conv": 1.81, "load_held": 150.0}},
+    perfect = {"protective": {"none": {"max_elbow_pitch": 0.0, "peak_delta_f": 17.0}},
+               "postural": {"0": {"drift": 0.023, "max_tension": 90.0, "peak_delta_f": 20.0}},
+               "feedback": {"0": {"peak_elbow_pitch": -1.49, "t_conv": 1.81, "load_held": 150.0,
+                                  "peak_delta_f": 60.0}},
                "lift": {"none": {"max_tension": 234.0, "final_tension": 132.0}}}
     assert objective(residuals(preset.targets, perfect, preset.cap)) == pytest.approx(0.0)
 
@@ -224,3 +228,14 @@ def test_the_command_refuses_a_searched_option_held_fixed(tmp_path: Path) -> Non
     args = parser.parse_args(["--plant-set", "nonsense=1", "--out", str(tmp_path)])
     with pytest.raises(ValueError, match="not a plant option"):
         calibrate.config_from_args(args)
+
+
+def test_a_trial_sees_the_disturbance_s_peak_delta_f_next_to_the_metrics() -> None:
+    """The real runner adds the no-reflex run's largest tension rise per sample (the trigger
+    statistics of results.json) to its metrics, so a target can ask that a strike fires."""
+    from musclenet.nodes.lab.calibrate.calibrator import with_peak_delta_f
+    from musclenet.nodes.lab.experiment.cli import LimbOutcome
+
+    triggers = {"c_prime": None, "delta_f": [], "peak_delta_f": 21.5}
+    got = with_peak_delta_f(LimbOutcome({"drift": 0.02}, triggers))
+    assert got == {"drift": 0.02, "peak_delta_f": 21.5}

@@ -79,6 +79,14 @@ def trial_options(cfg: CalibrationConfig, values: dict[str, float]) -> tuple[lis
     return plant_opts + [f"{k}={v}" for k, v in fixed.items()], exp
 
 
+def with_peak_delta_f(outcome: Any) -> dict[str, Any]:
+    """A run's metrics plus ``peak_delta_f``, the largest tension rise per sample of any of the
+    limb's muscles in the measured window (``metrics.triggers``): how hard the disturbance hits,
+    read on the no-reflex run, so a preset can target it (the paper's disturbances fired the
+    reflex: their Δf exceeded C′)."""
+    return {**outcome.metrics, "peak_delta_f": outcome.triggers["peak_delta_f"]}
+
+
 def default_runner(cfg: CalibrationConfig, launch: Path | None, keep_recordings: bool = False,
                    runner: str = "composed") -> BatchRunner:
     """The real nodes on each experiment's paper arm, ``cfg.workers`` runs at a time
@@ -103,7 +111,7 @@ def default_runner(cfg: CalibrationConfig, launch: Path | None, keep_recordings:
         for d, limb in zip(done, limbs, strict=True):
             if not keep_recordings:
                 (d.spec.run_dir / "recording.rrd").unlink(missing_ok=True)
-            out.append(RuntimeError(d.error) if d.error else d.outcomes[limb].metrics)
+            out.append(RuntimeError(d.error) if d.error else with_peak_delta_f(d.outcomes[limb]))
         return out
 
     return run
