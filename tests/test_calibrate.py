@@ -157,7 +157,7 @@ class FakeRunner:
 def test_a_study_passes_the_options_writes_outputs_and_resumes(tmp_path: Path) -> None:
     preset = load_preset(PRESET)
     cfg = CalibrationConfig(preset=preset, trials=3, out=tmp_path, plant_set=["tension_noise=0.0"],
-                            overrides={"spacing": 1.2})
+                            overrides={"spacing": 1.2, "postural.tail": 1.25})
     runner = FakeRunner()
     assert Calibrator(cfg, runner, log=lambda _: None).run() == 0
     assert len(runner.calls) == 3 * 4  # each trial runs the four no-reflex conditions once
@@ -169,6 +169,8 @@ def test_a_study_passes_the_options_writes_outputs_and_resumes(tmp_path: Path) -
     fitted = tomllib.loads((tmp_path / "fitted.toml").read_text())
     assert set(fitted) == {"plant", "experiment"} and "k_stiff" in fitted["plant"]
     assert "impact_force" in fitted["experiment"]
+    assert fitted["experiment"]["postural.tail"] == 1.25  # a scoped key stays one key, not a table
+    assert all(c[2]["tail"] == 1.25 for c in runner.calls if c[0] == "postural")
     report = (tmp_path / "report.md").read_text()
     assert "musclenet experiment all" in report and "line 383" in report
     cfg.trials = 4

@@ -37,7 +37,9 @@ def write_fitted(path: Path, cfg: CalibrationConfig, number: int, value: float, 
         k, _, v = item.partition("=")
         lines.append(f"{k} = {v}" + ("" if k in searched else "  # held"))
     lines += ["", "[experiment]"]
-    lines += [f"{k} = {v!r}" + ("" if k in searched else "  # held") for k, v in overrides.items()]
+    # a scoped key (postural.impact_force) is quoted: bare, TOML would read it as a nested table
+    lines += [(f'"{k}"' if "." in k else k) + f" = {v!r}" + ("" if k in searched else "  # held")
+              for k, v in overrides.items()]
     path.write_text("\n".join(lines) + "\n")
 
 
