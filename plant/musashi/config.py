@@ -29,7 +29,7 @@ class MujocoConfig:
 
     physics_hz: float = 1000.0
     control_hz: float = 500.0
-    motor_hz: float = 500.0  # rate of the motor driver's tension/speed loop (<= physics_hz)
+    motor_hz: float = 1000.0  # rate of the motor driver's tension/speed loop (<= physics_hz)
     seed: int = 0
     # sensors
     tension_noise: float = 0.5  # N, load-cell noise std
@@ -37,40 +37,40 @@ class MujocoConfig:
     angle_noise: float = 0.002  # rad, potentiometer noise std
     # elastic element f = f0 (exp(k dn) - 1)
     elastic_f0: float = 8.0  # N
-    elastic_k: float = 400.0  # 1/m
+    elastic_k: float = 3130.0  # 1/m
     max_tension: float = 500.0  # N, motor / load-cell physical maximum
     # motor layer (length-based muscle stiffness control on a geared motor)
     t_const: float = 10.0  # N
-    k_stiff: float = 5000.0  # N/m
+    k_stiff: float = 7770.0  # N/m
     tension_gain: float = 1.0e-3  # m/s per N
     v_max: float = 0.12  # m/s
     a_max: float = 5.0  # m/s^2
     tau_v: float = 0.005  # s
     # tension-loop bandwidth (Hz) at the pretension's elastic stiffness; sets tension_gain when
     # not None (motor.gain_for_bandwidth). None: tension_gain as given (1e-3 = 2.4 Hz at 30 N)
-    tension_loop_hz: float | None = None
+    tension_loop_hz: float | None = 8.82
     # the reference speed (m/s) the plant's command gate passes, declared as max_length_rate: a
     # fault catcher far above the motor's v_max, which the motor model limits itself. Set it to
     # v_max (0.12) for the gate that slew-limited the reference at the motor's speed (until 2026-12)
     gate_max_rate: float = 25.0
     # stick-slip wire friction (friction.py): F_static / F_kinetic, 1 = MuJoCo's constant friction
-    stiction_ratio: float = 1.0
+    stiction_ratio: float = 1.42
     stiction_v: float = 5.0e-4  # m/s, path speed below which a sliding wire sticks
     # capstan wire friction (friction.py): kinetic friction = tendon frictionloss + this fraction
     # (1 - exp(-mu theta) of its guides) of the tension on the wire's high side: f pulled in,
     # f / (1 - fraction) pulled out by the load; 0 = constant friction
-    friction_per_tension: float = 0.0
+    friction_per_tension: float = 0.102
     # impact force profile (impact.py): None = half-sine; a rise time (s) = raised-cosine rise
     # over it and raised-cosine fall over the rest of the impact's duration
-    impact_rise_time: float | None = None
+    impact_rise_time: float | None = 0.00719
     # wire path (overrides the MJCF values when not None)
-    tendon_frictionloss: float | None = None  # N
+    tendon_frictionloss: float | None = 4.13  # N
     tendon_damping: float | None = None  # N s/m
     # the dropped bag's contact with the forearms (MuJoCo solref of its contact pairs): the time
     # constant (s) and damping ratio of a cloth bag around a dumbbell, soft and lossy; they decide
     # how much of the drop's energy reaches the elbow (disturbances.set_bag_contact)
-    bag_timeconst: float = 0.03
-    bag_dampratio: float = 1.5
+    bag_timeconst: float = 0.016
+    bag_dampratio: float = 1.31
     # the bag's bodies (bag.py): "rigid" one body (the MJCF's) or "hanging" handles + a dumbbell
     # on a lossy spring-damper (the handle mass, kg; the link's stiffness, N/m, and damping ratio)
     bag_model: str = "rigid"
@@ -78,7 +78,7 @@ class MujocoConfig:
     bag_link_stiffness: float = 2000.0
     bag_link_dampratio: float = 1.5
     # initial state
-    pretension: float = 30.0  # N, holding tension before gravity balancing
+    pretension: float = 34.9  # N, holding tension before gravity balancing
     min_tension: float = 15.0  # N, floor for the gravity-balanced holding tensions
     initial_posture: dict[str, tuple[float, ...]] = field(
         default_factory=lambda: {"left_arm": BENT_90, "right_arm": BENT_90}

@@ -5,9 +5,9 @@ scenario file, plant options and limb options per condition. Nothing below the e
 runner knows an experiment is running: the plant, the limbs and the posture node only see the
 scenario's requests and their own command-line options.
 
-Physical choices made here (documented in docs/experiments.md): the impact is the plant's
-default forearm impact (half-sine 100 N peak, 30 ms, 0.20 m from the elbow, toward
-extension); "consecutive" impacts are 0.8 s apart in the protective test and 1.5 s apart in
+Physical choices made here (documented in docs/experiments.md): the impact is the calibrated
+hand strike (``_IMPACT``: 74 N peak over 6.7 ms, 0.20 m from the elbow, toward extension;
+until the sixth fit a half-sine of 100 N over 30 ms); "consecutive" impacts are 0.8 s apart in the protective test and 1.5 s apart in
 the postural one (the paper gives no spacing; these leave time to loosen, Δt_loose ≤ 1 s).
 """
 from __future__ import annotations
@@ -157,7 +157,10 @@ def _arcs(p: dict[str, float], limb: str) -> dict[str, Any]:
 BUILDERS = {"protective": _protective, "postural": _postural, "feedback": _feedback, "lift": _lift,
             "arcs": _arcs}
 
-_IMPACT = {"impact_force": 100.0, "impact_duration": 0.03, "impact_distance": 0.20}
+#: The hand strike of the protective and postural tests: the sixth fit's (docs/calibration.md,
+#: "The sixth fit"), a sharp knock of 74 N over 6.7 ms (its rise, 7.2 ms, is cut to the whole
+#: strike: the force rises over all of it and drops at once), 0.20 m from the elbow.
+_IMPACT = {"impact_force": 74.4, "impact_duration": 0.00674, "impact_distance": 0.20}
 
 #: The further arcs' settings in the ``arcs`` experiment (docs/experiments_arcs.md says why).
 #: Golgi: 150 N is above every static tension of the protective posture (#5 holds ~125 N,
