@@ -217,8 +217,8 @@ def test_trial_options_hold_the_unsearched_at_their_default() -> None:
     opts = dict(p.partition("=")[::2] for p in plant)
     assert float(opts["k_stiff"]) == 12345.0
     assert float(opts["a_max"]) == 5.0  # held
-    assert float(opts["elastic_k"]) == 400.0  # searched, not in this trial's values: its default
-    assert exp["impact_force"] == 100.0
+    assert float(opts["elastic_k"]) == 3130.0  # searched, not in this trial's values: its default
+    assert exp["impact_force"] == 74.4
 
 
 def test_the_command_refuses_a_searched_option_held_fixed(tmp_path: Path) -> None:
