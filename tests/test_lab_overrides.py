@@ -100,7 +100,8 @@ def test_a_scoped_key_sets_one_experiment_and_wins_over_the_bare_key() -> None:
     protective = experiment_params(EXPERIMENTS["protective"], sets)
     feedback = experiment_params(EXPERIMENTS["feedback"], sets)
     assert (postural["impact_force"], postural["impact_duration"]) == (55.0, 0.012)
-    assert (protective["impact_force"], protective["impact_duration"]) == (80.0, 0.03)
+    default_duration = EXPERIMENTS["protective"].defaults["impact_duration"]
+    assert (protective["impact_force"], protective["impact_duration"]) == (80.0, default_duration)
     assert "impact_force" not in feedback
     assert EXPERIMENTS["postural"].params({"postural.impacts": 3})["impacts"] == 3
 

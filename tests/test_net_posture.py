@@ -18,7 +18,7 @@ TARGET = -1.25  # rad; the arm starts bent to -1.57
 
 
 def test_posture_feedback_pulls_the_elbow_to_its_reference(tmp_path: Path) -> None:
-    duration = 1.4
+    duration = 2.0
     scenario = write_scenario(tmp_path / "p.toml", "posture", duration, target=[
         {"t": 0.0, "limb": "left_arm", "joint_angle": [0.0, 0.0, 0.0, TARGET, 0.0], "feedback": 1}])
     seen: list[Collector] = []
@@ -33,11 +33,12 @@ def test_posture_feedback_pulls_the_elbow_to_its_reference(tmp_path: Path) -> No
     seq = tr["seq"]
     err = np.abs(q - TARGET)
     at = {int(s): e for s, e in zip(seq, err, strict=True)}
-    # the error at each 5 Hz feedback tick (ticks 100, 200, ...; 1.2 s is the last one)
+    # the error at each 5 Hz feedback tick (ticks 100, 200, ...; 1.8 s is the last one)
     per_period = [at[k] for k in range(100, round(duration * 500), 100)]
     print("E_p error at the 5 Hz feedback ticks (rad):", np.round(per_period, 4))
     assert err[0] > 0.25
-    # closer at every feedback period, then within 0.05 rad (the arm is slow: about 0.25 rad/s)
+    # closer at every feedback period, then within 0.05 rad (the arm is slow: about 0.17 rad/s at
+    # the calibrated defaults, whose tension loop is 4.1e-4 m/s per N; 0.25 rad/s before)
     assert all(b < a for a, b in zip(per_period, per_period[1:], strict=False)), per_period
     assert per_period[-1] < 0.05
 

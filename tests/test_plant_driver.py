@@ -151,7 +151,8 @@ def test_impact_raises_flexor_tension_more_than_15N_per_sample(impact_run: dict)
     drv, df = impact_run["drv"], np.diff(impact_run["f"], axis=0)
     i9, i10 = drv.table.index_of(9), drv.table.index_of(10)
     assert max(df[:, i9].max(), df[:, i10].max()) > 15.0
-    assert impact_run["q"].max() > impact_run["q_before"] + 0.05  # elbow was pushed open
+    # the elbow was pushed open: 0.026 rad at the calibrated (stiffer) defaults, > 0.05 before
+    assert impact_run["q"].max() > impact_run["q_before"] + 0.015
 
 
 def test_posture_does_not_return_after_impact_without_reflex(impact_run: dict) -> None:

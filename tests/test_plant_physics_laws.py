@@ -19,8 +19,13 @@ EP = 3  # E-p in the joint order
 BICEPS, BRACHIALIS = 8, 9  # muscle indices of #9 and #10
 
 
+#: Each law is tested alone: the other friction laws off (since the sixth fit the defaults turn
+#: stiction and capstan friction on, plant/README.md "The calibrated defaults").
+LAWS_OFF: dict[str, object] = {"stiction_ratio": 1.0, "friction_per_tension": 0.0}
+
+
 def active(**kw: object) -> MujocoDriver:
-    drv = MujocoDriver(default_config(tension_noise=0.0, angle_noise=0.0, **kw))
+    drv = MujocoDriver(default_config(tension_noise=0.0, angle_noise=0.0, **{**LAWS_OFF, **kw}))
     drv.configure()
     drv.activate()
     return drv
@@ -58,7 +63,7 @@ def test_stiction_law_does_not_chatter_on_creep() -> None:
 def _breakaway_force(ratio: float, **kw: object) -> tuple[float, int]:
     """Slowly rising push on the forearm (half-sine, 20 N peak over 2 s): the force at which
     E-p first moves 2 mrad, and how many wires broke away at rest before the push."""
-    drv = active(stiction_ratio=ratio, **kw)
+    drv = active(stiction_ratio=ratio, impact_rise_time=None, **kw)  # the push is a half-sine
     t = 0.0
     for _ in range(100):  # 0.2 s at rest
         t += DT
@@ -78,9 +83,10 @@ def test_plant_with_stiction_holds_a_larger_push_and_stays_put_at_rest() -> None
     kinetic_only, _ = _breakaway_force(1.0)
     static, broke_at_rest = _breakaway_force(2.0)
     assert broke_at_rest == 0  # at rest every wire stays stuck (no chattering)
-    # F_s = 2 F_k: the elbow holds a clearly larger push before it gives (measured 1.6x: the
-    # joints' own friction and the tendons' damping do not scale with the ratio)
-    assert 1.3 * kinetic_only < static < 2.5 * kinetic_only
+    # F_s = 2 F_k: the elbow holds a clearly larger push before it gives (measured 1.26x at the
+    # calibrated defaults, 4.6 -> 5.8 N; 1.6x on the pre-calibration plant: the joints' own
+    # friction and the tendons' damping do not scale with the ratio)
+    assert 1.15 * kinetic_only < static < 2.5 * kinetic_only
 
 
 def test_capstan_law_friction_grows_with_the_tension_and_stiction_scales_with_it() -> None:
@@ -109,16 +115,18 @@ def test_plant_with_capstan_friction_sets_each_bound_from_its_tension_and_holds_
     bounds = drv.m.tendon_frictionloss[drv.tendon_ids]
     out = drv.d.ten_velocity[drv.tendon_ids] > 0.0  # wires the load pulls out (creeping at rest)
     # the last step's tensions, of the high side: f pulled in, f / (1 - c) pulled out
-    np.testing.assert_allclose(bounds, 6.0 + 0.15 * drv.f / np.where(out, 0.85, 1.0))
+    constant_part = drv.cfg.tendon_frictionloss
+    np.testing.assert_allclose(bounds, constant_part + 0.15 * drv.f / np.where(out, 0.85, 1.0))
     assert np.ptp(bounds) > 3.0  # loaded wires hold more than slack ones
     constant, _ = _breakaway_force(1.0)
     capstan, _ = _breakaway_force(1.0, friction_per_tension=0.15)
-    # the bent-90 holding tensions are 15-60 N: 0.15 f adds 2-9 N to each wire's 6 N
+    # the bent-90 holding tensions are 15-60 N: 0.15 f adds 2-9 N to each wire's constant part
     assert 1.2 * constant < capstan
 
 
-def test_stiction_off_by_default_and_set_from_options() -> None:
-    assert MujocoDriver(default_config()).cfg.stiction_ratio == 1.0
+def test_stiction_on_by_default_off_at_ratio_one_and_set_from_options() -> None:
+    assert default_config().stiction_ratio > 1.0  # the sixth fit's value (plant/README.md)
+    assert default_config(stiction_ratio=1.0).stiction_ratio == 1.0
     cfg = config_from_options({"stiction_ratio": "1.5", "stiction_v": "0.001",
                                "impact_rise_time": "none", "tension_loop_hz": "20"})
     assert (cfg.stiction_ratio, cfg.stiction_v, cfg.impact_rise_time, cfg.tension_loop_hz) == (
@@ -205,7 +213,8 @@ def test_plant_tension_follows_faster_with_a_faster_tension_loop() -> None:
     drv = MujocoDriver(default_config(tension_loop_hz=20.0))
     assert drv.motor_params.tension_gain == pytest.approx(
         2 * np.pi * 20.0 / float(drv.elastic.stiffness(drv.cfg.pretension)))
-    assert MujocoDriver(default_config()).motor_params.tension_gain == 1.0e-3  # default unchanged
+    # without a bandwidth the admittance is tension_gain as given
+    assert MujocoDriver(default_config(tension_loop_hz=None)).motor_params.tension_gain == 1.0e-3
     slow, fast = _tension_rise_time(tension_loop_hz=2.42), _tension_rise_time(tension_loop_hz=20.0)
     assert fast < slow / 3
 

@@ -18,6 +18,7 @@ from musclenet.nodes.lab.sweep import cli as sweep_cli
 from musclenet.nodes.lab.sweep.band import OUTCOMES, band_row, outcome
 from musclenet.nodes.lab.sweep.grid import apply, parse_grid, parse_values, points
 from musclenet.nodes.lab.sweep.sweeper import Sweep
+from musclenet.plant.musashi.config import default_config
 
 PROTECTIVE = EXPERIMENTS["protective"]
 FEEDBACK = EXPERIMENTS["feedback"]
@@ -29,7 +30,8 @@ def test_values_and_axes() -> None:
     assert parse_values("k", "0.5, 2") == (0.5, 2.0)
     assert parse_values("k", "7:7:1") == (7.0,)
     axes = parse_grid(["impact_force=60:100:3", "elastic_k=400,1600"], PROTECTIVE, {}, [])
-    assert [(a.kind, a.default) for a in axes] == [("experiment", 100.0), ("plant", 400.0)]
+    assert [(a.kind, a.default) for a in axes] == [("experiment", PROTECTIVE.defaults["impact_force"]),
+                                                   ("plant", default_config().elastic_k)]
     assert points(axes)[:3] == [{"impact_force": 60.0, "elastic_k": 400.0},
                                 {"impact_force": 60.0, "elastic_k": 1600.0},
                                 {"impact_force": 80.0, "elastic_k": 400.0}]
