@@ -8,7 +8,8 @@ scenario's requests and their own command-line options.
 Physical choices made here (documented in docs/experiments.md): the impact is the calibrated
 hand strike (``_IMPACT``: 74 N peak over 6.7 ms, 0.20 m from the elbow, toward extension;
 until the sixth fit a half-sine of 100 N over 30 ms); "consecutive" impacts are 0.8 s apart
-in the protective test and 1.5 s apart in the postural one (the paper gives no spacing; these leave time to loosen, Δt_loose ≤ 1 s).
+in the protective test and 1.5 s apart in the postural one (the paper gives no spacing; these
+leave time to loosen, Δt_loose ≤ 1 s).
 """
 from __future__ import annotations
 
