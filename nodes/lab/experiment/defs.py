@@ -75,9 +75,9 @@ def split_scope(item: str) -> tuple[str | None, str]:
     ``(None, "impact_force")``.
 
     A bare key serves every experiment a command runs that takes it; a scoped one only the
-    experiment it names. Two experiments may need different values of one physical quantity
-    they both name: the protective and the postural hand strikes are two experiments' strikes,
-    and nothing in the paper makes them equal (docs/experiments.md).
+    experiment it names: to vary one experiment's share of a quantity several name (the
+    protective and postural tests share one strike by default) or to shorten one experiment's
+    runs (``protective.impacts=1``) inside ``experiment all``, a tuning or a calibration.
     """
     scope, dot, key = item.partition(".")
     return (scope, key) if dot else (None, item)
