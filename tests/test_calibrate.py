@@ -230,6 +230,14 @@ def test_the_command_refuses_a_searched_option_held_fixed(tmp_path: Path) -> Non
     args = parser.parse_args(["--plant-set", "nonsense=1", "--out", str(tmp_path)])
     with pytest.raises(ValueError, match="not a plant option"):
         calibrate.config_from_args(args)
+    # an experiment key the preset searches, bare or scoped to one of its experiments
+    for item in ("impact_force=60", "postural.impact_force=60"):
+        args = parser.parse_args(["--set", item, "--out", str(tmp_path)])
+        with pytest.raises(ValueError, match="the preset searches them"):
+            calibrate.config_from_args(args)
+    args = parser.parse_args(["--set", "typo=1", "--out", str(tmp_path)])
+    with pytest.raises(ValueError, match="belong to none of"):
+        calibrate.config_from_args(args)
 
 
 def test_a_trial_sees_the_disturbance_s_peak_delta_f_next_to_the_metrics() -> None:

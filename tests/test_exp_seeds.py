@@ -259,3 +259,16 @@ def test_resume_reuses_only_an_outcome_of_the_same_spec(tmp_path: Path) -> None:
     assert calls == [0, 1, 0, 1, 0]  # other parameters: run again
     (specs[1].run_dir / exp_runs.OUTCOME_FILE).write_text("{not json")
     assert exp_runs.saved_outcome(specs[1], []) is None
+
+
+def test_resume_does_not_reuse_an_outcome_measured_on_other_plant_defaults(tmp_path: Path,
+                                                                          monkeypatch: Any) -> None:
+    """A run's identity holds the plant's defaults: a folder measured before the defaults
+    changed (the calibration of 2026-12-15) is run again, not reused."""
+    spec = exp_runs.plan(["protective"], {"reflex"}, {}, [0], "left_arm", tmp_path, single=False)[0]
+    spec.run_dir.mkdir(parents=True, exist_ok=True)
+    exp_runs.save_outcome(spec, [], _fake_outcome(spec))
+    assert exp_runs.saved_outcome(spec, []) is not None
+    before = exp_runs.plant_defaults()
+    monkeypatch.setattr(exp_runs, "plant_defaults", lambda: {**before, "k_stiff": 5000.0})
+    assert exp_runs.saved_outcome(spec, []) is None

@@ -46,8 +46,10 @@ class MujocoConfig:
     v_max: float = 0.12  # m/s
     a_max: float = 5.0  # m/s^2
     tau_v: float = 0.005  # s
-    # tension-loop bandwidth (Hz) at the pretension's elastic stiffness; sets tension_gain when
-    # not None (motor.gain_for_bandwidth). None: tension_gain as given (1e-3 = 2.4 Hz at 30 N)
+    # tension-loop bandwidth (Hz) at the pretension's elastic stiffness; sets the admittance when
+    # not None (motor.gain_for_bandwidth), and tension_gain is then IGNORED (set
+    # tension_loop_hz=none to use it). The calibrated 8.82 Hz is G = 4.1e-4 m/s per N; the old
+    # G = 1e-3 would be ~21 Hz on today's stiffer element, and unstable near f_max at 500 Hz
     tension_loop_hz: float | None = 8.82
     # the reference speed (m/s) the plant's command gate passes, declared as max_length_rate: a
     # fault catcher far above the motor's v_max, which the motor model limits itself. Set it to

@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> CalibrationConfig:
-    from musclenet.nodes.lab.experiment.overrides import parse_sets
+    from musclenet.nodes.lab.experiment.overrides import check_overrides, parse_sets
 
     preset = load_preset(args.preset or default_preset_path())
     if args.trials < 1:
@@ -60,11 +60,22 @@ def config_from_args(args: argparse.Namespace) -> CalibrationConfig:
         if key not in PLANT_FIELDS:
             raise ValueError(f"--plant-set {key}: not a plant option; known: {sorted(PLANT_FIELDS)}")
     overrides = parse_sets(args.set)
-    clash = searched & set(overrides)
+    check_overrides(overrides, preset.experiments)
+    exp_params = [p for p in preset.searched if p.where == "experiment"]
+    clash = sorted(k for k in overrides for p in exp_params if _same_parameter(k, p.name))
     if clash:
-        raise ValueError(f"--set {sorted(clash)}: the preset searches them")
+        raise ValueError(f"--set {clash}: the preset searches them")
     return CalibrationConfig(preset=preset, trials=args.trials, out=args.out, plant_set=list(args.plant_set),
                              overrides=overrides, retries=max(0, args.retries), workers=args.workers)
+
+
+def _same_parameter(a: str, b: str) -> bool:
+    """Whether two experiment keys (``KEY`` or ``EXPERIMENT.KEY``) can set the same parameter
+    of one experiment: the same key, unscoped or scoped to the same experiment on either side."""
+    from musclenet.nodes.lab.experiment.defs import split_scope
+
+    (sa, ka), (sb, kb) = split_scope(a), split_scope(b)
+    return ka == kb and (sa is None or sb is None or sa == sb)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -155,11 +155,25 @@ Runner = Callable[[RunSpec, LaunchConfig, list[str], int, Callable[[Stoppable], 
 OUTCOME_FILE = "outcome.json"
 
 
+def plant_defaults() -> dict[str, Any]:
+    """The simulated plant's default options (``MujocoConfig``), as JSON data: a run measured
+    before the defaults changed (the calibration of 2026-12-15) must not be reused."""
+    from dataclasses import asdict
+
+    from musclenet.plant.musashi.config import default_config
+
+    cfg = asdict(default_config())
+    cfg.pop("xml_path", None)  # where the checkout lives, not physics
+    return cfg
+
+
 def identity(spec: RunSpec, physical: list[str]) -> dict[str, Any]:
-    """Everything that decides a run's outcome, as JSON data (a reused outcome must match it)."""
+    """Everything that decides a run's outcome, as JSON data (a reused outcome must match it):
+    the spec, the ``--plant-set`` options and the plant's defaults under them."""
     return json.loads(json.dumps({"experiment": spec.exp.name, "condition": spec.cond.name,
                                   "reflex": spec.cond.reflex, "params": spec.params, "seed": spec.seed,
-                                  "limbs": list(spec.limbs), "plant_set": list(physical)}))
+                                  "limbs": list(spec.limbs), "plant_set": list(physical),
+                                  "plant_defaults": plant_defaults()}))
 
 
 def save_outcome(spec: RunSpec, physical: list[str], outcomes: dict[str, LimbOutcome]) -> None:

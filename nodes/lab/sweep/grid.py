@@ -23,7 +23,7 @@ from typing import Any, Literal
 import numpy as np
 
 from musclenet.nodes.lab.experiment import overrides
-from musclenet.nodes.lab.experiment.defs import COMMON_DEFAULTS, Condition, Experiment
+from musclenet.nodes.lab.experiment.defs import COMMON_DEFAULTS, Condition, Experiment, split_scope
 from musclenet.protocol.errors import ProtocolError
 from musclenet.protocol.reflex_params import ReflexParams
 
@@ -170,8 +170,9 @@ def parse_grid(items: list[str], exp: Experiment, sets: dict[str, float], plant_
     if len(set(keys)) != len(keys):
         raise ValueError(f"--grid: {keys} names a key twice")
     fixed_plant = {s.partition("=")[0].strip() for s in plant_set}
+    fixed = {split_scope(k)[1] for k in sets if exp.takes(k)}  # bare or scoped to exp
     for a in axes:
-        if a.kind == "experiment" and a.key in sets:
+        if a.kind == "experiment" and a.key in fixed:
             raise ValueError(f"--grid {a.key}: also fixed by --set; drop one")
         if a.kind == "plant" and a.key in fixed_plant:
             raise ValueError(f"--grid {a.key}: also fixed by --plant-set; drop one")
