@@ -19,7 +19,8 @@ from musclenet.nodes.lab.experiment.defs import EXPERIMENTS, Condition, Experime
 
 PRESET = default_preset_path()
 
-#: The no-reflex metrics of today's defaults (seed 0, `musclenet experiment all --conditions none,0`).
+#: The no-reflex metrics of the pre-calibration defaults (seed 0, `musclenet experiment all --conditions
+#: none,0` before the sixth fit): a hand table for the residual arithmetic, not today's plant.
 DEFAULTS_METRICS = {
     "protective": {"none": {"max_elbow_pitch": 0.002636, "limit_reached": True, "peak_delta_f": 15.5}},
     "postural": {"0": {"drift": 0.04327, "max_tension": 250.8, "peak_delta_f": 35.8}},
@@ -128,7 +129,7 @@ def test_residuals_of_todays_defaults() -> None:
     rs = list(res.values())
     expected = sum(r.target.weight * r.r ** 2 for r in rs) / sum(r.target.weight for r in rs)
     assert objective(rs) == pytest.approx(expected)
-    assert objective(rs) > 10  # today's plant is far from the paper
+    assert objective(rs) > 10  # the pre-calibration plant was far from the paper
     perfect = {"protective": {"none": {"max_elbow_pitch": 0.0, "peak_delta_f": 17.0}},
                "postural": {"0": {"drift": 0.023, "max_tension": 90.0, "peak_delta_f": 20.0}},
                "feedback": {"0": {"peak_elbow_pitch": -1.49, "t_conv": 1.81, "load_held": 150.0,
