@@ -91,6 +91,9 @@ def test_a_param_may_be_scoped_to_one_experiment() -> None:
     preset = parse_preset(doc)
     _, exp = trial_options(CalibrationConfig(preset=preset), {"postural.impact_force": 42.0})
     assert exp["postural.impact_force"] == 42.0
+    doc["param"][-1] = {**entry, "name": "arcs.impact_force"}  # a real key of an experiment not run
+    with pytest.raises(ValueError, match="no experiment the targets run takes it"):
+        parse_preset(doc)
     for name in ("nosuch.impact_force", "feedback.impact_force"):
         doc["param"][-1] = {**entry, "name": name}
         with pytest.raises(ValueError, match="not an experiment parameter"):

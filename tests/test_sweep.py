@@ -83,6 +83,8 @@ def test_a_key_fixed_and_swept_is_refused() -> None:
     with pytest.raises(ValueError, match="also fixed by --set"):  # scoped to the swept experiment
         parse_grid(["impact_force=1,2"], PROTECTIVE, {"protective.impact_force": 3.0}, [])
     parse_grid(["impact_force=1,2"], PROTECTIVE, {"postural.impact_force": 3.0}, [])  # another's
+    with pytest.raises(ValueError, match="take no experiment scope: --grid impact_force="):
+        parse_grid(["protective.impact_force=1,2"], PROTECTIVE, {}, [])
     with pytest.raises(ValueError, match="also fixed by --plant-set"):
         parse_grid(["k_stiff=1,2"], PROTECTIVE, {}, ["k_stiff=3"])
 

@@ -159,6 +159,11 @@ def parse_preset(doc: dict[str, Any]) -> Preset:
     for exp in {t.exp for t in targets}:
         if len({t.cond for t in targets if t.exp == exp}) > 1:
             raise ValueError(f"the targets of {exp} name more than one condition")
+    run = {t.exp for t in targets}
+    unused = [p.name for p in params
+              if p.where == "experiment" and not any(EXPERIMENTS[e].takes(p.name) for e in run)]
+    if unused:
+        raise ValueError(f"[[param]] {unused}: no experiment the targets run takes it ({sorted(run)})")
     fit = doc.get("fit", {})
     seed, startup, cap = fit.get("seed", 0), fit.get("startup", 8), float(fit.get("cap", 10.0))
     if not isinstance(seed, int) or not isinstance(startup, int) or startup < 0 or cap <= 0:

@@ -122,6 +122,9 @@ def parse_axis(item: str, exp: Experiment) -> Axis:
     cond_name, dot, field = key.rpartition(".")
     if dot:
         conds = {c.name: c for c in exp.conditions}
+        if cond_name not in conds and exp.takes(key):
+            raise ValueError(f"--grid {key}: a sweep runs one experiment, so its axes take no "
+                             f"experiment scope: --grid {field}=...")
         if cond_name not in conds:
             raise ValueError(f"--grid {key}: {exp.name} has no condition {cond_name!r}; "
                              f"known: {sorted(conds)}")
