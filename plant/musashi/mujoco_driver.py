@@ -303,7 +303,9 @@ class MujocoDriver(ArmKinematics, Driver):
             if stick is not None or capstan:  # the wires' path speeds, for the friction laws
                 v = vel if vel is not None else d.ten_velocity[tids]
             if stick is not None:  # stick-slip wire friction: bounds for the next step
-                m.tendon_frictionloss[tids] = stick.update(v)
+                bound = stick.update(v)
+                if not capstan:  # with capstan friction the bound is written once, below
+                    m.tendon_frictionloss[tids] = bound
             L = ten if ten is not None else d.ten_length[tids]
             mot.yield_to(L, dn_max)  # tension limit: back-drive beyond f_max
             sub(L, mot.w, dn)
