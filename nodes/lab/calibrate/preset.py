@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from musclenet.nodes.lab.experiment.defs import COMMON_DEFAULTS, EXPERIMENTS
+from musclenet.nodes.lab.experiment.defs import EXPERIMENTS, parameter_keys
 from musclenet.plant.musashi.config import MujocoConfig
 
 KINDS = ("value", "at_least", "at_most")
@@ -124,9 +124,8 @@ def _param(entry: dict[str, Any], i: int) -> CalParam:
     if kind == "plant" and name not in PLANT_FIELDS:
         raise ValueError(f"{where}: not a plant option; known: {sorted(PLANT_FIELDS)}")
     if kind == "experiment" and not any(e.takes(name) for e in EXPERIMENTS.values()):
-        known = set(COMMON_DEFAULTS).union(*(e.defaults for e in EXPERIMENTS.values()))
         raise ValueError(f"{where}: not an experiment parameter (KEY, or EXPERIMENT.KEY for one "
-                         f"experiment); known keys: {sorted(known)}")
+                         f"experiment); known keys: {parameter_keys()}")
     low, high, default = _num(entry, "low", where), _num(entry, "high", where), _num(entry, "default", where)
     log = bool(entry.get("log", False))
     if not low < high:

@@ -231,3 +231,10 @@ EXPERIMENTS: dict[str, Experiment] = {
                               {**ARCS_GOLGI, **ARCS_RECIP, **ARCS_DELAYS})),
     ),
 }
+
+
+def parameter_keys(names: list[str] | None = None) -> list[str]:
+    """The (bare) parameter keys the experiments ``names`` take (all experiments: None), for
+    help and errors."""
+    chosen = EXPERIMENTS.values() if names is None else [EXPERIMENTS[n] for n in names]
+    return sorted(set(COMMON_DEFAULTS).union(*(e.defaults for e in chosen)))

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 
-from musclenet.nodes.lab.experiment.defs import COMMON_DEFAULTS, EXPERIMENTS, Experiment
+from musclenet.nodes.lab.experiment.defs import EXPERIMENTS, Experiment, parameter_keys
 
 
 def split_assignment(item: str, flag: str, form: str = "key=value") -> tuple[str, str]:
@@ -62,6 +62,5 @@ def check_overrides(overrides: dict[str, float], names: list[str], flag: str = "
     experiment the command does not run, or a scope that names no such experiment)."""
     unused = sorted(k for k in overrides if not any(EXPERIMENTS[n].takes(k) for n in names))
     if unused:
-        known = sorted(set(COMMON_DEFAULTS).union(*(EXPERIMENTS[n].defaults for n in names)))
         raise ValueError(f"{flag}: {unused} belong to none of {names} (a key, or EXPERIMENT.KEY "
-                         f"for one experiment only; known keys: {known})")
+                         f"for one experiment only; known keys: {parameter_keys(names)})")
